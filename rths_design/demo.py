@@ -1045,27 +1045,21 @@ def _aligned_numerical(record, bundle, name):
 
 
 def _r1_bundle(ctx):
-    """Delays from a short playback, a trial run trimmed against a full test, the final bundle."""
+    """Delays from a short playback, a trial run trimmed against the building's loop model, the final bundle."""
     import json
 
     from rths_design.export import build_test_bundle, delays_from_record, trim_loop_delay
     from rths_design.lab import play
     from rths_design.sysid.excitation import blwn
-    from rths_runtime.realizations import (ground_from_displacement, load_test_bundle, loads_test_bundle,
-                                           playback_command, write_test_bundle)
+    from rths_runtime.realizations import load_test_bundle, loads_test_bundle, write_test_bundle
 
     building = ctx.results["building"]
     record, _ = play("twin:top", blwn(20.0, fs=FS, seed=ctx.seed + 11), FS, ctx.out / "r1_delays.rec",
                      seed=ctx.seed)
     delays = delays_from_record(record)
-    xr = blwn(40.0, fs=FS, seed=ctx.seed + 21, rms_acc=0.2)
-    ref, _ = play("twin:full", playback_command(xr, FS, lead=delays["table"]), FS, ctx.out / "r1_trim_full.rec",
-                  seed=ctx.seed)
-    ref_ground = np.asarray(ground_from_displacement(xr, FS, lag=delays["sensor"])[0])
     trial = loads_test_bundle(json.dumps(build_test_bundle(1, building, 1, FS, delays=dict(delays))))
     rec, _ = _run_rths(ctx, "twin:top", trial, blwn(30.0, fs=FS, seed=ctx.seed + 4, rms_acc=0.2), "r1_trial")
-    residual = trim_loop_delay(rec["num_ag"], rec["floor2_acc"], FS, building,
-                               reference=(ref_ground, np.asarray(ref["floor2_acc"])))
+    residual = trim_loop_delay(rec["num_ag"], rec["floor2_acc"], FS, building)
     final = dict(delays, sensor=delays["sensor"] + residual)
     (ctx.out / "bundles").mkdir(exist_ok=True)
     path = write_test_bundle(ctx.out / "bundles" / "r1_test.json",

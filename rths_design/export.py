@@ -47,6 +47,8 @@ __all__ = [
     "estimate_delay",
     "delays_from_record",
     "mass_path_lead",
+    "mass_path_compensator",
+    "sensor_model",
     "drift_filter",
     "hf_gain",
     "build_test_bundle",
@@ -66,6 +68,14 @@ DEFAULT_WASHOUT_HZ = 0.1
 DEFAULT_DRIFT_HZ = 0.3
 #: Largest accepted high-frequency loop gain of the Realization 2 mass path.
 MAX_NEUTRAL_GAIN = 0.95
+#: High-frequency loop gain ``(m_AMD + dm) / p |K_m H_s|`` the automatic mass-path compensator is designed to.
+MASS_LOOP_GAIN = 0.93
+#: Band (Hz) over which the automatic mass-path compensator is optimal: it holds both modes (1.32, 3.58 Hz).
+MASS_BAND = (0.1, 5.0)
+#: Bound on the automatic mass-path compensator's own gain (dB): the accelerometer noise it passes to the cart.
+MASS_NOISE_GAIN_DB = 20.0
+#: Above this frequency (Hz) the mass path counts as high frequency (twice :data:`MASS_BAND`'s upper edge).
+MASS_HF_START = 10.0
 
 
 def discretize_model(A, B, fs, method="zoh"):
@@ -255,6 +265,104 @@ def mass_path_lead(delay, fs, max_gain):
     return [[b0 / a0, b1 / a0, 0.0, 1.0, a1 / a0, 0.0]]
 
 
+def sensor_model(delay, zeta=0.7):
+    """Floor accelerometer model ``w^2 / (s^2 + 2 zeta w s + w^2)`` with DC group delay ``delay``.
+
+    The capacitive floor accelerometers (and the twin's) are second-order
+    low-passes; their delay in the band is ``2 zeta / w``, which is what
+    :func:`delays_from_record` identifies, so ``w = 2 zeta / delay``.
+
+    Parameters
+    ----------
+    delay : float
+        Identified sensor delay, s (>= 0); 0 gives a flat sensor (gain 1).
+    zeta : float
+        Damping ratio of the low-pass (> 0; 0.7 on the twin).
+
+    Returns
+    -------
+    control.TransferFunction
+        Continuous, unit DC gain.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> H = sensor_model(2 * 0.7 / (2 * np.pi * 50))
+    >>> round(float(np.sqrt(H.den[0][0][-1]) / (2 * np.pi)), 6)
+    50.0
+    """
+    import control as ct
+
+    if not (math.isfinite(delay) and delay >= 0) or not (math.isfinite(zeta) and zeta > 0):
+        raise InputError(f"sensor_model: need delay >= 0 s and zeta > 0, got {delay!r}, {zeta!r}")
+    if delay == 0:
+        return ct.tf([1.0], [1.0], dt=0)
+    w = 2.0 * zeta / delay
+    return ct.tf([w * w], [1.0, 2.0 * zeta * w, w * w])
+
+
+def mass_path_compensator(sensor_delay, actuator_delay, fs, max_path_gain, *, sensor_zeta=0.7, band=MASS_BAND,
+                          hf_start=MASS_HF_START, noise_gain_db=MASS_NOISE_GAIN_DB, pole_hz=100.0, n_poles=3):
+    """Convex-optimal mass-path compensator ``K_m`` for Realization 2 (``mass=auto``).
+
+    The mass path feeds the measured floor acceleration back as the cart's
+    inertial force ``(m_AMD + dm) K_m a1``; the path it must cancel is the
+    accelerometer ``H_s`` (:func:`sensor_model`) and the cart's force delay
+    ``exp(-s actuator_delay)``.  With ``n_poles`` fixed real poles at
+    ``pole_hz`` (matched), the numerator minimises the worst-case error
+    ``|K_m H_s exp(-s tau_a) - 1|`` over ``band`` subject to unit DC gain,
+    ``|K_m H_s| <= max_path_gain`` from ``hf_start`` to Nyquist (the
+    neutral-loop bound: the loop gain there is ``(m_AMD + dm) / p`` times
+    this) and ``|K_m| <= noise_gain_db`` there
+    (:func:`rths_design.compensation.design_convex_discrete`).
+
+    A phase error ``phi`` of this path at a mode acts as a damper
+    ``(m_AMD + dm) omega phi`` on the floor and a gain error as a mass, so the
+    band error matters more than for an open-loop compensator.  Against the
+    first-order lead (:func:`mass_path_lead`) with the same loop gain bound the
+    error at 3.58 Hz drops from 5.6 % / -1.6 deg to 1.1 % / -0.7 deg (the
+    lead's gain rises through the band), because the sensor's roll-off
+    above 50 Hz leaves room for ``K_m`` to rise there instead.
+
+    Parameters
+    ----------
+    sensor_delay, actuator_delay : float
+        s; the sensor delay sets the accelerometer model.
+    fs : float
+        Loop rate, Hz.
+    max_path_gain : float
+        Bound on ``|K_m H_s|`` above ``hf_start`` (linear, > 1).
+    sensor_zeta : float
+        Damping of the accelerometer model.
+    band : (float, float)
+        Hz.
+    hf_start : float
+        Hz.
+    noise_gain_db : float
+        Bound on ``|K_m|`` above ``hf_start``, dB.
+    pole_hz : float
+        The fixed poles' frequency, Hz.
+    n_poles : int
+        Number of fixed poles (the numerator has ``n_poles + 2`` taps).
+
+    Returns
+    -------
+    sos : list of list of float
+        Sections in ``scipy.signal.sosfilt`` convention.
+    info : dict
+        The design's residuals and gains (``design_convex_discrete``'s ``info``).
+    """
+    from rths_design.compensation.convex import design_convex_discrete, laguerre_poles
+
+    if not max_path_gain > 1:
+        raise InputError(f"mass_path_compensator: max_path_gain must be > 1, got {max_path_gain!r}")
+    D = design_convex_discrete(sensor_model(sensor_delay, sensor_zeta), float(actuator_delay), band, fs,
+                               poles=laguerre_poles(pole_hz, n_poles), n_taps=n_poles + 2,
+                               max_hf_gain_db=noise_gain_db, hf_start=hf_start,
+                               path_gain_db=20 * math.log10(max_path_gain), path_start=hf_start)
+    return [list(map(float, row)) for row in np.asarray(D.sos)], D.info
+
+
 def drift_filter(washout_hz, fs):
     """The cart's drift filter as a discrete state-space block (relative acceleration in).
 
@@ -303,8 +411,8 @@ def drift_filter(washout_hz, fs):
             "form": "s^2 (s^2 + 4 w s + 6 w^2) / (s + w)^4"}
 
 
-def hf_gain(sos, fs, f_lo):
-    """Largest gain of a discrete filter above a frequency.
+def hf_gain(sos, fs, f_lo, sensor=None):
+    """Largest gain of a discrete filter (times a sensor model) above a frequency.
 
     Parameters
     ----------
@@ -314,15 +422,21 @@ def hf_gain(sos, fs, f_lo):
         Sample rate, Hz.
     f_lo : float
         Lowest frequency considered, Hz (up to Nyquist).
+    sensor : control.LTI, optional
+        Continuous sensor ahead of the filter (:func:`sensor_model`); its
+        magnitude multiplies the filter's.
 
     Returns
     -------
     float
-        ``max |K(e^{j w T})|`` (-).
+        ``max |K(e^{j w T}) H_s(j w)|`` (-).
     """
     f = np.linspace(f_lo, fs / 2, 2000)
     _, h = signal.sosfreqz(np.asarray(sos, float), worN=f, fs=fs)
-    return float(np.max(np.abs(h)))
+    g = np.abs(h)
+    if sensor is not None:
+        g = g * np.abs(np.asarray(sensor(2j * np.pi * f), complex).ravel())
+    return float(np.max(g))
 
 
 def _stories(building):
@@ -459,7 +573,8 @@ def _load_compensators(compensators, realization, fs):
 
 def build_test_bundle(realization, building, split, fs=_rig.DEFAULT_RATE, *, delays=None, compensators=None,
                       method="zoh", rig_floor_mass=None, cart_mass=None, cart=None, washout_hz=DEFAULT_WASHOUT_HZ,
-                      drift_hz=DEFAULT_DRIFT_HZ, mass_lead_gain=1.3, cart_velocity="command", limits=None,
+                      drift_hz=DEFAULT_DRIFT_HZ, mass_lead_gain=1.3, mass_loop_gain=MASS_LOOP_GAIN,
+                      sensor_zeta=0.7, cart_velocity="command", limits=None,
                       detector=None, provenance=None):
     """Whole-test bundle document for Realization 1 or 2 from design objects.
 
@@ -480,7 +595,11 @@ def build_test_bundle(realization, building, split, fs=_rig.DEFAULT_RATE, *, del
         ``1.5 / fs`` (R2, the card's latency plus the hold).
     compensators : dict, optional
         Role -> filter-bundle path or filter entry; R2's ``mass`` may be
-        ``"auto"``: a first-order lead (:func:`mass_path_lead`) over
+        ``"auto"``: the convex-optimal mass-path compensator
+        (:func:`mass_path_compensator`) for the accelerometer
+        (:func:`sensor_model` of ``sensor``, damping ``sensor_zeta``) and
+        the ``actuator`` delay, at loop gain ``mass_loop_gain``; or
+        ``"lead"``: a first-order lead (:func:`mass_path_lead`) over
         ``sensor + actuator`` with gain ``mass_lead_gain``.
     method : str
         Discretization of the numerical substructure ("zoh" exact, default).
@@ -499,7 +618,13 @@ def build_test_bundle(realization, building, split, fs=_rig.DEFAULT_RATE, *, del
         bias average :func:`rths_runtime.realizations.open_test_rig` uses
         for Realization 2, and :data:`DEFAULT_DRIFT_HZ`).
     mass_lead_gain : float
-        High-frequency gain of the automatic mass-path lead.
+        High-frequency gain of the ``mass=lead`` compensator.
+    mass_loop_gain : float
+        High-frequency loop gain ``(m_AMD + dm) / p |K_m H_s|`` of the
+        ``mass=auto`` design (below :data:`MAX_NEUTRAL_GAIN`).
+    sensor_zeta : float
+        R2: damping of the floor accelerometer model (:func:`sensor_model`)
+        used by ``mass=auto`` and by the high-frequency loop-gain check.
     cart_velocity : {"encoder", "command"}
         R2: velocity used for the back-EMF and friction compensation.
     limits, detector, provenance : dict, optional
@@ -539,7 +664,7 @@ def build_test_bundle(realization, building, split, fs=_rig.DEFAULT_RATE, *, del
     if not math.isfinite(acc_ff):
         raise InputError(f"delays.table_acc_ff must be finite, got {acc_ff!r}")
     comps = dict(compensators or {})
-    auto_mass = comps.get("mass") == "auto"
+    auto_mass = comps.get("mass") if comps.get("mass") in ("auto", "lead") else None
     if auto_mass:
         del comps["mass"]
     entries = _load_compensators(comps, realization, fs)
@@ -571,19 +696,30 @@ def build_test_bundle(realization, building, split, fs=_rig.DEFAULT_RATE, *, del
     if dm < 0:
         raise InputError(f"building: floor 1 of the reference ({m[0]:.4g} kg) is lighter than the rig's floor plus "
                          f"cart ({p + m_amd:.4g} kg); the mass correction dm would be negative")
-    if auto_mass:
+    sensor = sensor_model(d["sensor"], sensor_zeta)
+    io = {"input": {"name": "floor1_acc", "unit": "m/s^2"}, "output": {"name": "floor1_acc", "unit": "m/s^2"}}
+    if auto_mass == "lead":
         sos = mass_path_lead(d["sensor"] + d["actuator"], fs, mass_lead_gain)
-        entries["mass"] = {"sos": sos, "input": {"name": "floor1_acc", "unit": "m/s^2"},
-                           "output": {"name": "floor1_acc", "unit": "m/s^2"},
-                           "provenance": {"design": "first-order lead (1 + s T1)/(1 + s T2), Tustin",
-                                          "delay": d["sensor"] + d["actuator"], "hf_gain": mass_lead_gain}}
+        entries["mass"] = dict(io, sos=sos, provenance={"design": "first-order lead (1 + s T1)/(1 + s T2), Tustin",
+                                                        "delay": d["sensor"] + d["actuator"],
+                                                        "hf_gain": mass_lead_gain})
+    elif auto_mass == "auto":
+        if not 0 < mass_loop_gain < MAX_NEUTRAL_GAIN:
+            raise InputError(f"mass_loop_gain must be in (0, {MAX_NEUTRAL_GAIN}), got {mass_loop_gain!r}")
+        sos, info = mass_path_compensator(d["sensor"], d["actuator"], fs, mass_loop_gain * p / (m_amd + dm),
+                                          sensor_zeta=sensor_zeta)
+        entries["mass"] = dict(io, sos=sos, provenance={
+            "design": "convex-optimal (mass_path_compensator): worst-case |K_m H_s exp(-s tau_a) - 1| over the band",
+            "band_hz": list(MASS_BAND), "sensor_delay": d["sensor"], "sensor_zeta": sensor_zeta,
+            "actuator_delay": d["actuator"], "loop_gain": mass_loop_gain,
+            "worst_error": info["residuals"]["worst_error"], "noise_gain_db": info["hf_gain_db"]})
     if "mass" not in entries:
         raise InputError("Realization 2 needs a compensator for role 'mass' (the mass-correction path): give "
-                         "--compensator mass=COMP.json or mass=auto")
-    gain = hf_gain(entries["mass"]["sos"], fs, 10.0) * (m_amd + dm) / p
+                         "--compensator mass=COMP.json, mass=auto or mass=lead")
+    gain = hf_gain(entries["mass"]["sos"], fs, MASS_HF_START, sensor) * (m_amd + dm) / p
     if gain >= MAX_NEUTRAL_GAIN:
-        raise InputError(f"compensator 'mass': high-frequency loop gain (m_AMD + dm)/p |K_m| = {gain:.3g} must stay "
-                         f"below {MAX_NEUTRAL_GAIN} (neutral loop: every delay destabilizes it otherwise)")
+        raise InputError(f"compensator 'mass': high-frequency loop gain (m_AMD + dm)/p |K_m H_s| = {gain:.3g} must "
+                         f"stay below {MAX_NEUTRAL_GAIN} (neutral loop: every delay destabilizes it otherwise)")
     numerical = _numerical_r2(building, split, fs, method, h_cmd, h_rec)
     alpha = float(drive.force_per_volt)
     w = 2 * math.pi * drift_hz
@@ -602,62 +738,104 @@ def build_test_bundle(realization, building, split, fs=_rig.DEFAULT_RATE, *, del
 
 
 def trim_loop_delay(ground_acc, floor_acc, fs, building, floor=2, band=(0.8, 6.0), span=0.003, nperseg=8192,
-                    reference=None):
-    """Residual loop delay of a Realization 1 trial run, from its measured FRF.
+                    reference=None, method="time", cutoff=20.0):
+    """Residual loop delay of a Realization 1 trial run.
 
     The delays the bundle compensates are identified open loop (table and
     sensor separately); what is left over in the closed loop (a fraction of a
     sample of timing, the table's in-band dynamics) shows as a shift of the
-    second mode and of its damping.  The residual delay ``d`` (``d < 0``:
-    over-compensation) is fitted by least squares on the log of the complex
-    FRF ratio: the trial's FRF against the target, with the loop model
-    :func:`rths_design.stability.realization1` giving how a residual delay
-    changes the FRF, ``M(d) / M(0)``.  The target is the model ``M(0)`` of the
-    identified building, or, better, a measured FRF of the physical reference
-    structure (``reference``), which also absorbs what the model lacks.
+    second mode and of its damping.  The loop model
+    :func:`rths_design.stability.realization1` gives how a residual delay
+    ``d`` (``d < 0``: over-compensation) changes the floor's response,
+    ``M(d)``, and ``d`` is fitted so that the trial matches the target:
+
+    * ``method="time"`` (default): the loop model's response ``M(d) a_g`` to
+      the trial's own ground acceleration (a linear convolution) against the
+      trial's measured floor acceleration, both low-passed at ``cutoff``:
+      least squares in time, the NRMSE the test is judged by, so the modes'
+      peaks weigh as much as they do in the response.  The ``d`` at which
+      the model reproduces the trial is the residual the trial had.
+    * ``method="frf"``: least squares on the log of the complex ratio of
+      Welch FRFs, against ``M(0)`` or a measured FRF of the reference
+      structure (``reference``).  Measured on the twin this is ill-conditioned:
+      Welch segments (8 s) are wider than the modes' half-power bands
+      (0.03 Hz), and the answer moves from -0.9 to +0.5 ms with the segment
+      length and band while the earthquakes' NRMSE optimum stays at
+      -0.4 ms; kept for comparison.
 
     Parameters
     ----------
     ground_acc, floor_acc : array_like
         Ground acceleration the numerical story was driven with and a floor's
-        absolute acceleration (m/s^2), from a trial run (BLWN).
+        absolute acceleration (m/s^2), from a trial run (BLWN), as recorded:
+        both lag the truth by the sensor delay.
     fs : float
         Hz.
     building : ShearBuilding
-        The reference structure of the test.
+        The reference structure of the test (identified).
     floor : int
         Which floor's acceleration ``floor_acc`` is (1 or 2).
     band : (float, float)
-        Frequencies used, Hz.
+        ``method="frf"``: frequencies used, Hz.
     span : float
         Residual delays searched in ``[-span, span]``, s.
     nperseg : int
-        Welch segment length.
+        ``method="frf"``: Welch segment length.
     reference : (array_like, array_like), optional
-        Ground and the same floor's acceleration of the reference structure's
-        own test (m/s^2).
+        ``method="frf"``: ground and the same floor's acceleration of the
+        reference structure's own test (m/s^2).
+    method : {"time", "frf"}
+        See above.
+    cutoff : float
+        ``method="time"``: low-pass of the comparison, Hz.
 
     Returns
     -------
     float
         The residual delay, s: add it to ``delays.sensor``.
     """
-    from scipy import optimize
+    from scipy import fft, optimize
 
     from rths_design.stability.loops import realization1
 
-    f, H = _coherent_frf(ground_acc, floor_acc, fs, band, nperseg)
+    if method not in ("time", "frf"):
+        raise InputError(f"method must be 'time' or 'frf', got {method!r}")
+    if reference is not None and method != "frf":
+        raise InputError("trim_loop_delay: a measured reference is used by method='frf' only")
     loop = realization1(building)
-    base = loop.frf(f, tau=0.0)[f"floor{floor}"]
-    if reference is not None:
-        f_ref, H_ref = _coherent_frf(reference[0], reference[1], fs, band, nperseg, freqs=f)
-        target = H_ref
-    else:
-        target = base
+    key = f"floor{floor}"
+    if method == "time":
+        ag = np.asarray(ground_acc, float)
+        y = np.asarray(floor_acc, float)
+        if ag.shape != y.shape or ag.ndim != 1 or ag.size < 16:
+            raise InputError(f"ground_acc and floor_acc must be 1-D of equal length, got {ag.shape}, {y.shape}")
+        n = ag.size
+        # padding covers the lightly damped modes' decay (1/(zeta w) ~ 10 s): the products are linear convolutions
+        length = fft.next_fast_len(4 * n)
+        f = fft.rfftfreq(length, 1.0 / fs)
+        keep = (f > 0) & (f <= cutoff)
+        AG = fft.rfft(ag, length)[keep]
+        spec = np.zeros(f.size, complex)
 
-    def cost(d):
-        change = loop.frf(f, tau=d)[f"floor{floor}"] / base
-        return float(np.sum(np.abs(np.log(H / (target * change))) ** 2))
+        def inverse(values):
+            spec[keep] = values
+            return fft.irfft(spec, length)[:n]
+
+        y_lp = inverse(fft.rfft(y, length)[keep])
+
+        def cost(d):
+            return float(np.sum((y_lp - inverse(loop.frf(f[keep], tau=d)[key] * AG)) ** 2))
+    else:
+        f, H = _coherent_frf(ground_acc, floor_acc, fs, band, nperseg)
+        base = loop.frf(f, tau=0.0)[key]
+        if reference is not None:
+            _, target = _coherent_frf(reference[0], reference[1], fs, band, nperseg, freqs=f)
+        else:
+            target = base
+
+        def cost(d):
+            change = loop.frf(f, tau=d)[key] / base
+            return float(np.sum(np.abs(np.log(H / (target * change))) ** 2))
 
     res = optimize.minimize_scalar(cost, bounds=(-span, span), method="bounded", options={"xatol": 1e-6})
     return float(res.x)

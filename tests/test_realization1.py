@@ -24,7 +24,7 @@ from rths_design.sysid.building import ShearBuilding
 from rths_design.sysid.excitation import blwn
 from rths_runtime import rig as R
 from rths_runtime.log import read_record
-from rths_runtime.realizations import (TestError, check_test_feasible, ground_from_displacement, loads_test_bundle,
+from rths_runtime.realizations import (TestError, check_test_feasible, loads_test_bundle,
                                        open_test_rig, playback_command, run_test)
 from rths_runtime.rths import run_playback
 from rths_runtime.twin.card import TwinCard
@@ -67,18 +67,12 @@ def design(tmp_path_factory):
     rig = R.Rig(TwinCard(config="top", fs=FS, seed=5), "top", fs=FS, settle=0.2)
     run_playback(rig, list(blwn(20, fs=FS, seed=11, rms_acc=0.5)), recorder=tmp / "ident.rec")
     delays = delays_from_record(load_record(tmp / "ident.rec"))
-    # the fully physical structure's own BLWN test, measured with the same sensors
-    xr = blwn(40, fs=FS, seed=21, rms_acc=0.2)
-    rig = R.Rig(TwinCard(config="full", fs=FS, seed=7), "full", fs=FS, settle=0.2)
-    run_playback(rig, playback_command(xr, FS, lead=delays["table"]), recorder=tmp / "reference.rec")
-    ref_floor = np.asarray(read_record(tmp / "reference.rec").channels["floor2_acc"])
-    ref_ground = np.asarray(ground_from_displacement(xr, FS, lag=delays["sensor"])[0])  # same lag as the floor
     trial = loads_test_bundle(json.dumps(build_test_bundle(1, building, 1, FS, delays=dict(delays))))
     rig = R.Rig(TwinCard(config="top", fs=FS, seed=6), "top", fs=FS, settle=0.2)
     run_test(rig, trial, blwn(30, fs=FS, seed=4, rms_acc=0.2), recorder=tmp / "trial.rec")
     rec = read_record(tmp / "trial.rec")
     residual = trim_loop_delay(np.asarray(rec.channels["num_ag"]), np.asarray(rec.channels["floor2_acc"]), FS,
-                               building, reference=(ref_ground, ref_floor))
+                               building)
     final = dict(delays, sensor=delays["sensor"] + residual)
     doc = build_test_bundle(1, building, 1, FS, delays=final)
     return {"bundle": loads_test_bundle(json.dumps(doc)), "delays": delays, "residual": residual, "tmp": tmp}
@@ -144,6 +138,7 @@ def test_earthquakes_within_5_percent_nrmse(design, ground_motions_dir, name):
     full, top, num_a1, _ = run_pair(design, xg * scale)
     e1 = nrmse(num_a1, full[:, 0], FS)
     e2 = nrmse(top[:, 1], full[:, 1], FS)
+    print(f"{name}: scale {scale:.3g}, NRMSE floor 1 {e1:.2%}, floor 2 {e2:.2%}")
     assert e1 < 0.05 and e2 < 0.05, f"{name}: NRMSE floor 1 {e1:.3%}, floor 2 {e2:.3%}"
 
 

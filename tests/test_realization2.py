@@ -203,8 +203,8 @@ def test_twin_onset_within_10_percent_of_the_drive_model_margin(setup, tmp_path)
 @pytest.mark.slow
 def test_twin_onset_by_bisection_within_10_percent(setup, tmp_path):
     # Bisection on the injected delay in 0.1 ms steps (a tenth of a sample) between 0.8 and 1.2 times the
-    # prediction; measured with the 0.1 Hz default washout: onset 7.40 ms against 8.14 ms predicted (-9.1 %; with
-    # the former 0.2 Hz and 0.2 s settle, 7.82 ms against 8.10 ms, -3.4 %; 0.2 Hz with 2 s: 7.37 ms, -9.1 %).
+    # prediction; measured with the convex mass-path compensator: onset 7.35 ms against 7.79 ms predicted (-5.6 %;
+    # with the former first-order lead 7.40 ms against 8.14 ms, -9.1 %).
     headroom = drive_loop(setup).headroom()
     lo, hi = 0.8 * headroom, 1.2 * headroom
     for bound, expect in ((lo, False), (hi, True)):
@@ -218,6 +218,7 @@ def test_twin_onset_by_bisection_within_10_percent(setup, tmp_path):
         else:
             lo = mid
     onset = 0.5 * (lo + hi)
+    print(f"onset {1e3 * onset:.2f} ms, predicted {1e3 * headroom:.2f} ms")
     assert abs(onset / headroom - 1.0) < 0.1, f"onset {1e3 * onset:.2f} ms, predicted {1e3 * headroom:.2f} ms"
 
 
@@ -310,12 +311,13 @@ def run_pair(bundle, xg, tmp_path, seed=0):
 
 
 def test_blwn_accuracy_against_the_full_twin(accurate, tmp_path):
-    # measured: NRMSE floor 1 10.0 %, floor 2 7.3 %; modes within 0.7 %, peaks within 0.5 dB (with the former
-    # 0.2 Hz washout 22 % and 20 %); the drive model predicts 7.8 % for floor 1 (19 % with 0.2 Hz)
+    # measured: NRMSE floor 1 7.3 %, floor 2 5.3 % (with the former first-order mass-path lead 10.0 % and 7.3 %,
+    # with the 0.2 Hz washout before it 22 % and 20 %)
     xg = blwn(50, fs=FS, seed=3, rms_acc=0.05)
     full, a1, a2 = run_pair(accurate, xg, tmp_path)
-    assert nrmse(a2, full[:, 1], FS) < 0.10
-    assert nrmse(a1, full[:, 0], FS) < 0.11  # the 10 % target is not met on the physical floor
+    e1, e2 = nrmse(a1, full[:, 0], FS), nrmse(a2, full[:, 1], FS)
+    print(f"BLWN NRMSE floor 1 {e1:.2%}, floor 2 {e2:.2%}")
+    assert e1 < 0.10 and e2 < 0.10, f"NRMSE floor 1 {e1:.3%}, floor 2 {e2:.3%}"
     ag = np.zeros_like(xg)
     ag[1:-1] = np.diff(xg, 2) * FS * FS
     bands = ((0.8, 2.0), (2.8, 4.5))
@@ -328,8 +330,8 @@ def test_blwn_accuracy_against_the_full_twin(accurate, tmp_path):
 @pytest.mark.shared
 @pytest.mark.parametrize("name", EARTHQUAKES)
 def test_earthquakes_nrmse(accurate, ground_motions_dir, name, tmp_path):
-    # measured (floor 1, floor 2): Kobe 8.2 %, 6.0 %; Northridge 9.3 %, 6.8 %; Cape Mendocino 13.4 %, 10.0 %:
-    # the 10 % target is met for two of the three (with the former 0.2 Hz default washout all are 20-22 %)
+    # measured (floor 1, floor 2): Kobe 7.1 %, 5.0 %; Northridge 7.8 %, 5.7 %; Cape Mendocino 7.2 %, 5.5 %
+    # (with the first-order mass-path lead 8.2/6.0, 9.3/6.8 and 13.4/10.0 %; with the 0.2 Hz washout 20-22 %)
     from rths_design.io.ground_motion import load_ground_motion, motion_to_table_command
 
     gm = load_ground_motion(ground_motions_dir / name)
@@ -344,4 +346,5 @@ def test_earthquakes_nrmse(accurate, ground_motions_dir, name, tmp_path):
     full, a1, a2 = run_pair(accurate, xg * scale, tmp_path)
     e1 = nrmse(a1, full[:, 0], FS)
     e2 = nrmse(a2, full[:, 1], FS)
-    assert e1 < 0.14 and e2 < 0.105, f"{name}: NRMSE floor 1 {e1:.3%}, floor 2 {e2:.3%}"
+    print(f"{name}: scale {scale:.3g}, NRMSE floor 1 {e1:.2%}, floor 2 {e2:.2%}")
+    assert e1 < 0.10 and e2 < 0.10, f"{name}: NRMSE floor 1 {e1:.3%}, floor 2 {e2:.3%}"

@@ -13,7 +13,8 @@ from scipy import signal
 
 from rths_design.cli import main
 from rths_design.errors import InputError
-from rths_design.export import build_test_bundle, drift_filter, mass_path_lead, prediction_row
+from rths_design.export import (MASS_BAND, MASS_HF_START, build_test_bundle, drift_filter, mass_path_compensator,
+                                mass_path_lead, prediction_row, sensor_model, trim_loop_delay)
 from rths_design.sysid.building import ShearBuilding
 from rths_design.sysid.excitation import blwn
 from rths_runtime import rig as R
@@ -40,8 +41,7 @@ def r1_doc():
 
 @pytest.fixture(scope="module")
 def r2_doc():
-    return build_test_bundle(2, building(), 1, FS, delays={"sensor": 0.0045}, compensators={"mass": "auto"},
-                             mass_lead_gain=1.15)
+    return build_test_bundle(2, building(), 1, FS, delays={"sensor": 0.0045}, compensators={"mass": "auto"})
 
 
 # --- bundle: round trip and refusals -----------------------------------------------
@@ -93,7 +93,7 @@ def test_realization2_needs_the_mass_path_compensator():
 
 def test_a_mass_path_gain_at_or_above_one_is_refused():
     with pytest.raises(InputError, match="high-frequency loop gain"):
-        build_test_bundle(2, building(), 1, FS, delays={"sensor": 0.0045}, compensators={"mass": "auto"},
+        build_test_bundle(2, building(), 1, FS, delays={"sensor": 0.0045}, compensators={"mass": "lead"},
                           mass_lead_gain=1.5)
 
 
@@ -177,6 +177,89 @@ def test_mass_path_lead_matches_its_continuous_design():
     assert np.allclose(h, (1 + s * t1) / (1 + s * t2), rtol=2e-3)
     _, hn = signal.sosfreqz(sos, worN=[FS / 2 * 0.999], fs=FS)
     assert abs(hn[0]) == pytest.approx(1.15, rel=1e-3)
+
+
+def test_sensor_model_has_the_identified_delay_and_unit_dc_gain():
+    tau = 0.00446
+    H = sensor_model(tau, 0.7)
+    w = 2 * np.pi * np.array([0.1, 0.5])
+    h = np.array([complex(H(1j * x)) for x in w])
+    assert np.allclose(np.abs(h), 1.0, atol=1e-6)
+    assert np.allclose(-np.angle(h) / w, tau, rtol=1e-3)  # group delay 2 zeta / w_n at low frequency
+    assert complex(sensor_model(0.0)(1j * 100.0)) == 1.0
+
+
+def _path(sos, f, sensor, tau_a):
+    _, h = signal.sosfreqz(np.asarray(sos), worN=f, fs=FS)
+    s = 2j * np.pi * f
+    return h * np.array([complex(sensor(x)) for x in s]) * np.exp(-s * tau_a)
+
+
+def test_mass_path_compensator_beats_the_lead_under_the_same_loop_gain_bound():
+    sensor_delay, tau_a, bound = 2 * 0.7 / (2 * np.pi * 50), 1.5 / FS, 1.3
+    sensor = sensor_model(sensor_delay)
+    sos, info = mass_path_compensator(sensor_delay, tau_a, FS, bound)
+    band = np.linspace(*MASS_BAND, 400)
+    hf = np.linspace(MASS_HF_START, FS / 2, 4000)
+    err = np.abs(_path(sos, band, sensor, tau_a) - 1)
+    assert err.max() == pytest.approx(info["residuals"]["worst_error"], rel=0.05)
+    assert np.abs(_path(sos, hf, sensor, tau_a)).max() <= bound * (1 + 1e-4)
+    assert np.abs(_path(sos, np.array([1e-4]), sensor, tau_a))[0] == pytest.approx(1.0, abs=1e-6)
+    # the first-order lead at the same high-frequency gain (|K H_s| <= |K| <= 1.3): 3 to 10 times the error
+    lead = mass_path_lead(sensor_delay + tau_a, FS, bound)
+    err_lead = np.abs(_path(lead, band, sensor, tau_a) - 1)
+    assert err_lead.max() > 3 * err.max()
+    assert err.max() < 0.035
+
+
+def _delayed_r1(b, ag, lag, sub=20):
+    """Realization 1 with a residual delay on the story shear, integrated independently of the loop model.
+
+    Numerical bottom story ``m1 a1 = -k1 x1 - c1 v1 - V_s(t - tau)`` and the
+    top story ``m2 a2 = -k2 (x2 - x1) - c2 (v2 - v1)``, ``V_s = m2 a2``
+    (eq. 6.1), in coordinates relative to the ground; exact steps of
+    ``h = 1 / (sub fs)`` with the ground acceleration interpolated linearly
+    between its samples and ``V_s`` held over each step ``lag`` steps late,
+    so ``tau = (lag + 1/2) h``.  Returns the floor-2 absolute acceleration
+    at the samples' times and ``tau``.
+    """
+    from scipy import linalg
+
+    (m1, m2), (k1, k2), (c1, c2) = b.masses, b.stiffness, b.damping
+    a2_row = [k2 / m2, -k2 / m2, c2 / m2, -c2 / m2]  # x1, x2, v1, v2
+    A = np.array([[0, 0, 1, 0], [0, 0, 0, 1], [-k1 / m1, 0, -c1 / m1, 0], a2_row], float)
+    B = np.array([[0, 0], [0, 0], [-1, -1 / m1], [-1, 0]], float)  # inputs: ground acceleration, delayed V_s
+    h = 1.0 / (FS * sub)
+    aug = np.zeros((6, 6))
+    aug[:4, :4], aug[:4, 4:] = A, B
+    e = linalg.expm(aug * h)
+    Ad, Bd = e[:4, :4].tolist(), e[:4, 4:].tolist()
+    vs = [0.0] * (lag + 1)
+    x = [0.0, 0.0, 0.0, 0.0]
+    out = np.zeros(len(ag))
+    nxt = np.r_[ag[1:], ag[-1]]
+    for k in range(len(ag)):
+        out[k] = sum(c * v for c, v in zip(a2_row, x))
+        for j in range(sub):
+            vs.append(m2 * sum(c * v for c, v in zip(a2_row, x)))
+            g = ag[k] + (nxt[k] - ag[k]) * (j + 0.5) / sub
+            u0, u1 = g, vs[-1 - lag]
+            x = [sum(Ad[i][n] * x[n] for n in range(4)) + Bd[i][0] * u0 + Bd[i][1] * u1 for i in range(4)]
+    return out, (lag + 0.5) * h
+
+
+@pytest.mark.parametrize("lag", [0, 12])
+def test_trim_recovers_a_known_residual_delay(lag):
+    b = building()
+    ag = blwn(20, fs=FS, seed=2, rms_acc=0.2)
+    a2, tau = _delayed_r1(b, ag, lag)
+    assert trim_loop_delay(ag, a2, FS, b) == pytest.approx(tau, abs=1e-5)
+
+
+def test_trim_refuses_a_reference_for_the_time_method():
+    ag = blwn(5, fs=FS, seed=2)
+    with pytest.raises(InputError, match="method='frf' only"):
+        trim_loop_delay(ag, ag, FS, building(), reference=(ag, ag))
 
 
 def test_ground_shift_interpolates_exactly_for_a_line():

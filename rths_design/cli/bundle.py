@@ -7,11 +7,14 @@
 
 MODEL.json is a shear building (``rths building``); COMP.json a filter bundle
 (``rths compensate``) whose filter named ROLE (or its only filter) serves that
-role; ``mass=auto`` designs Realization 2's mass-path lead from the delays.
+role; ``mass=auto`` designs Realization 2's convex-optimal mass-path compensator
+from the delays (``mass=lead``: a first-order lead).
 Delays (s): ``sensor`` (accelerometer lag), ``actuator`` (command index to
 effect; Realization 1: the table's), identified from an open-loop playback
 record with ``--delays-from``; ``--trim-from`` corrects the sensor delay by
-the residual loop delay fitted on a Realization 1 trial record.  The schema
+the residual loop delay fitted on a Realization 1 trial record (in time,
+against the building's loop model; with ``--reference``, on FRFs against the
+measured reference instead).  The schema
 is documented in ``docs/rths-loops.md``.
 """
 
@@ -36,12 +39,13 @@ def register(subparsers):
     p.add_argument("--building", required=True, metavar="MODEL.json", help="reference shear building")
     p.add_argument("--split", type=int, required=True, metavar="K", help="floors in the bottom part")
     p.add_argument("--compensator", action="append", default=[], metavar="ROLE=COMP.json",
-                   help="compensator for a role (R1: table, floor2_acc; R2: floor1_acc, mass, table); mass=auto")
+                   help="compensator for a role (R1: table, floor2_acc; R2: floor1_acc, mass, table); mass=auto or mass=lead")
     p.add_argument("--delay", action="append", default=[], metavar="NAME=SECONDS", help="sensor or actuator delay")
     p.add_argument("--delays-from", default=None, metavar="RECORD", help="identify delays from a playback record")
     p.add_argument("--trim-from", default=None, metavar="RECORD", help="R1 trial-run record to trim the sensor delay")
     p.add_argument("--reference", default=None, metavar="RECORD",
-                   help="with --trim-from: playback record of the physical reference structure (table_cmd, floor2_acc)")
+                   help="with --trim-from: playback record of the physical reference structure (table_cmd, floor2_acc); "
+                        "the trim then fits FRFs against it")
     p.add_argument("--cart", default=None, metavar="CART.json", help="R2: identified cart drive model")
     p.add_argument("--fs", type=float, default=1000.0, metavar="HZ", help="loop rate (default 1000)")
     p.add_argument("-o", "--output", required=True, metavar="BUNDLE.json", help="bundle to write")
@@ -135,7 +139,8 @@ def run(args):
             ground = ground_from_displacement(ref.channels["table_cmd"], ref.fs, lag=used + table_lag)[0]
             reference = (np.asarray(ground), np.asarray(ref.channels["floor2_acc"]))
         residual = trim_loop_delay(np.asarray(rec.channels["num_ag"]), np.asarray(rec.channels["floor2_acc"]),
-                                   rec.fs, building, reference=reference)
+                                   rec.fs, building, reference=reference,
+                                   method="time" if reference is None else "frf")
         delays["sensor"] = max(0.0, used + residual)
         provenance["trim"] = {"record": str(args.trim_from), "residual": residual}
     doc = build_test_bundle(args.realization, building, args.split, args.fs, delays=delays, compensators=comps,

@@ -310,7 +310,7 @@ def design_convex(G, tau, band, *, poles="inverse", fs=None, max_hf_gain_db=DEFA
 
 def design_convex_discrete(G, tau, band, fs, *, poles=None, n_taps=None, max_hf_gain_db=DEFAULT_MAX_HF_GAIN_DB,
                            hf_start=None, target_delay=0.0, objective="worst", weight=None, dc_gain=True,
-                           frf=None, n_band=200, n_hf=300, solver=None):
+                           frf=None, n_band=200, n_hf=300, path_gain_db=None, path_start=None, solver=None):
     """Convex optimal discrete compensator ``C(z) = sum_k b_k z^-k / A(z)`` with ``A`` fixed.
 
     Parameters
@@ -348,6 +348,14 @@ def design_convex_discrete(G, tau, band, fs, *, poles=None, n_taps=None, max_hf_
     n_hf : int
         Number of grid frequencies from ``hf_start`` to Nyquist on which the
         gain bound is imposed (a denser check then tightens it if needed).
+    path_gain_db : float, optional
+        A second bound, on the compensated path ``|C(e^{j 2 pi f / fs})
+        P(j 2 pi f)|`` (model ``P``) for ``path_start <= f <= fs / 2``, dB.
+        This is the bound a feedback path needs: Realization 2's mass path
+        keeps its loop gain below 1 above the band through it, while
+        ``max_hf_gain_db`` keeps the noise gain of ``C`` itself bounded.
+    path_start : float, optional
+        Start of the path-bounded region, Hz (default ``hf_start``).
     solver : str, optional
         cvxpy solver name (default CLARABEL).
 
@@ -389,21 +397,49 @@ def design_convex_discrete(G, tau, band, fs, *, poles=None, n_taps=None, max_hf_
     f_hf = hf_grid(hf_start, 0.5 * fs, n_hf)
     M_hf = basis(f_hf)
     M_band = basis(f_band) * P_band[:, None]
+    bound = None if max_hf_gain_db is None else 10 ** (max_hf_gain_db / 20)
+    if path_gain_db is not None:
+        # both bounds as one: rows scaled by their own bound, all held to 1
+        path_start = hf_start if path_start is None else float(path_start)
+        if not 0 < path_start < 0.5 * fs:
+            raise InputError(f"path_start {path_start:g} Hz must be in (0, Nyquist {0.5 * fs:g} Hz)")
+        g_path = 10 ** (path_gain_db / 20)
+        f_path = hf_grid(path_start, 0.5 * fs, n_hf)
+        P_path = plant.frf(f_path)
+        rows = [basis(f_path) * P_path[:, None] / g_path] + ([M_hf / bound] if bound is not None else [])
+        M_hf = np.vstack(rows)
     dc_row = (np.ones(n_taps) / np.sum(a)) * plant.dc_gain if dc_gain else None
     scale = 1.0 / np.maximum(np.linalg.norm(np.vstack([M_band, M_hf]), axis=0), 1e-300)
     target = np.exp(-2j * np.pi * f_band * target_delay)
-    bound = None if max_hf_gain_db is None else 10 ** (max_hf_gain_db / 20)
 
     def to_disc(x):
         b = np.asarray(x, float)
         sos = _ba_to_sos(b, a)
         return DiscreteCompensator(sos, fs, method="convex-discrete")
 
-    def dense_gain(y):
-        return hf_gain(to_disc(y * scale), hf_start, fs=fs, n=2000)[0]
+    def path_gain(D):
+        f = hf_grid(path_start, 0.5 * fs, 2000)
+        h = np.abs(D.frf(f) * plant.frf(f))
+        k = int(np.argmax(h))
+        return float(h[k]), float(f[k])
 
-    y = _solve_with_bound(M_band * scale, target, weight, M_hf * scale, None if dc_row is None else dc_row * scale,
-                          1.0, bound, objective, solver, dense_gain, "discrete convex design")
+    def dense_gain(y):
+        D = to_disc(y * scale)
+        if path_gain_db is None:
+            return hf_gain(D, hf_start, fs=fs, n=2000)[0]
+        ratio = path_gain(D)[0] / g_path
+        return max(ratio, hf_gain(D, hf_start, fs=fs, n=2000)[0] / bound) if bound is not None else ratio
+
+    what = "discrete convex design"
+    try:
+        y = _solve_with_bound(M_band * scale, target, weight, M_hf * scale, None if dc_row is None else dc_row * scale,
+                              1.0, bound if path_gain_db is None else 1.0, objective, solver, dense_gain, what)
+    except InputError as exc:
+        if path_gain_db is None:
+            raise
+        raise InputError(f"path_gain_db = {path_gain_db:g} dB above {path_start:g} Hz together with max_hf_gain_db = "
+                         f"{max_hf_gain_db} dB cannot be met by the {what} with these poles (in units of the "
+                         f"bounds: {exc})") from None
     D = to_disc(y * scale)
     g, f_at = hf_gain(D, hf_start, fs=fs, n=2000)
     res = residuals(f_band, D.frf(f_band) * P_band, (lo, hi), target_delay)
@@ -421,6 +457,10 @@ def design_convex_discrete(G, tau, band, fs, *, poles=None, n_taps=None, max_hf_
         "equivalent_delay_ms": res.delay_ms,
         "residuals": res.as_dict(),
     }
+    if path_gain_db is not None:
+        gp, fp = path_gain(D)
+        D.info.update({"path_gain_db": 20 * math.log10(gp), "path_gain_at_hz": fp, "path_start_hz": path_start,
+                       "max_path_gain_db": path_gain_db})
     return D
 
 
