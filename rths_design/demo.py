@@ -526,8 +526,8 @@ def _capture_fits():
 
     original, found = twin_check._fit, []
 
-    def spy(u, y, orders):
-        fit = original(u, y, orders)
+    def spy(*args, **kwargs):
+        fit = original(*args, **kwargs)
         found.append(fit)
         return fit
 
@@ -678,9 +678,14 @@ def step_compensation(ctx):
         ctx.log(f"  {ch:<11} compensated {c['gain_db']:.2f} dB / {c['phase_deg']:.2f} deg / "
                 f"{c['delay_ms']:.3f} ms ({'meets' if _meets(c) else 'misses'} the tolerance)")
     ctx.results["fits"], ctx.results["compensators"] = fits, comps
+    drive = res.get("cart1_pos", {}).get("cart_drive")
+    if drive is not None:
+        ctx.results["cart_drive"] = drive
+        ctx.log(f"  cart drive identified: {drive['force_per_volt']:.4g} N/V, damping {drive['damping']:.4g} N s/m, "
+                f"Coulomb {drive['coulomb']:.3g} N (r^2 {drive['r2']:.4f})")
     section = {
         "duration_s": duration, "bundles": str(bundles), "tolerance": TOLERANCE,
-        "band_hz": [0.5, 10.0], "channels": channels,
+        "band_hz": [0.5, 10.0], "channels": channels, "cart_drive": drive,
         "tables": [{"title": "Residuals over 0.5-10 Hz, measured on the twin (worst |gain| dB, worst "
                              "|phase| deg, fitted delay ms); tolerance +/-0.5 dB, +/-3 deg, |delay| < 0.5 ms",
                     "columns": ["channel", "kind", "uncomp. dB", "uncomp. deg", "uncomp. ms", "comp. dB",
@@ -1223,15 +1228,23 @@ GROWTH_THRESHOLD = 0.05
 
 
 def _r2_bundle(ctx):
-    """Realization 2 bundle from the identified building, and the drive model of its loop.
+    """Realization 2 bundle from the identified parts, and the drive model of its loop from the same parts.
 
     The sensor delay is the identified one (``delays_from_record`` on the
     Realization 1 step's playback record, table accelerometer against the
     encoder's second difference; played again when that file is absent); the
-    cart drive is the datasheet model with the Coulomb friction the cart drive
-    identification returns on the twin (:mod:`rths_design.sysid.cart`), as in
-    tests/test_realization2.py.  Defaults otherwise (``mass=auto`` lead,
-    0.1 Hz washout).
+    cart drive is the one the compensation step identified
+    (``check_twin``'s ``CartDriveFit``), or without it the datasheet model
+    with the twin's Coulomb friction.  The loop model
+    (:func:`rths_design.stability.realization2`, ``cart_mode="drive"``) is
+    built from the identified building's bottom story, that drive and the
+    accelerometer model of the identified delay: the twin's parameters are
+    not used.  Defaults otherwise (``mass=auto``, 0.1 Hz washout).
+
+    Returns
+    -------
+    bundle, doc, loop, source
+        ``source`` names where the cart drive came from.
     """
     from rths_design.export import build_test_bundle, delays_from_record
     from rths_design.io import load_record
@@ -1239,6 +1252,7 @@ def _r2_bundle(ctx):
     from rths_design.stability.loops import CartPlant, realization2
     from rths_design.sysid.cart import CartDriveModel
     from rths_design.sysid.excitation import blwn
+    from rths_runtime import rig as R
     from rths_runtime.realizations import load_test_bundle, write_test_bundle
     from rths_runtime.twin.params import TwinParams
 
@@ -1248,15 +1262,27 @@ def _r2_bundle(ctx):
     else:
         record, _ = play("twin:top", blwn(20.0, fs=FS, seed=ctx.seed + 11), FS, path, seed=ctx.seed)
     sensor = float(delays_from_record(record)["sensor"])
-    params = TwinParams()
-    cart = CartDriveModel.nominal(n_weights=2)
-    cart.coulomb = params.cart_coulomb
-    doc = build_test_bundle(2, ctx.results["building"], 1, FS, delays={"sensor": sensor},
-                            compensators={"mass": "auto"}, cart=cart)
+    drive = ctx.results.get("cart_drive")
+    if drive is not None:
+        cart = CartDriveModel(**{k: float(drive[k]) for k in ("mass", "force_per_volt", "back_emf", "viscous",
+                                                               "coulomb", "bias")})
+        source = "identified (compensation step, CartDriveFit)"
+    else:
+        cart = CartDriveModel.nominal(n_weights=2)
+        cart.coulomb = TwinParams().cart_coulomb
+        source = "datasheet, twin Coulomb friction"
+    building = ctx.results["building"]
+    doc = build_test_bundle(2, building, 1, FS, delays={"sensor": sensor}, compensators={"mass": "auto"}, cart=cart)
     (ctx.out / "bundles").mkdir(exist_ok=True)
     path = write_test_bundle(ctx.out / "bundles" / "r2_test.json", doc)
-    loop = realization2(cart_mode="drive", bundle=doc, plant=CartPlant.twin(params))
-    return load_test_bundle(path, fs=FS), doc, loop
+    par = doc["parameters"]
+    zeta = 0.7  # the accelerometer model of build_test_bundle (sensor_model)
+    plant = CartPlant(floor_mass=float(par["p"]), cart_mass=float(par["m_amd"]), k1=float(building.stiffness[0]),
+                      c1=float(building.damping[0]), force_per_volt=cart.force_per_volt, damping=cart.damping,
+                      sensor_hz=2 * zeta / sensor / (2 * np.pi), sensor_zeta=zeta,
+                      velocity_filter_hz=R.VELOCITY_FILTER_HZ)
+    loop = realization2(cart_mode="drive", bundle=doc, plant=plant)
+    return load_test_bundle(path, fs=FS), doc, loop, source
 
 
 def _growth(energy, start, window=1.0):
@@ -1363,10 +1389,10 @@ def step_realization2(ctx):
     from rths_design.lab import play
     from rths_design.sysid.excitation import blwn
 
-    bundle, _, loop = _r2_bundle(ctx)
+    bundle, _, loop, drive_source = _r2_bundle(ctx)
     margin = loop.margin()
-    ctx.log(f"  sensor delay {1e3 * bundle.delays['sensor']:.2f} ms, washout {bundle.cart['washout_hz']:g} Hz; "
-            f"predicted margin (extra floor-1 sensor delay) {1e3 * margin.tau:.2f} ms at "
+    ctx.log(f"  sensor delay {1e3 * bundle.delays['sensor']:.2f} ms, washout {bundle.cart['washout_hz']:g} Hz, cart "
+            f"drive {drive_source}; predicted margin (extra floor-1 sensor delay) {1e3 * margin.tau:.2f} ms at "
             f"{margin.omega / (2 * np.pi):.2f} Hz")
     # BLWN: the same table motion on the full structure and on the hybrid one
     xg = blwn(40.0 if ctx.quick else 60.0, fs=FS, seed=ctx.seed + 3, rms_acc=0.05)
@@ -1425,7 +1451,8 @@ def step_realization2(ctx):
         "washout_hz": bundle.cart["washout_hz"], "settle_s": _r2_settle(),
         "modes": modes, "blwn_floors": blwn_err, "earthquakes": quakes,
         "margin": {"predicted_ms": 1e3 * margin.tau, "omega_hz": margin.omega / (2 * np.pi),
-                   "neutral": bool(margin.neutral), "model": "realization2(cart_mode='drive', bundle=...)"},
+                   "neutral": bool(margin.neutral), "cart_drive": drive_source,
+                   "model": "realization2(cart_mode='drive', bundle=..., plant=identified CartPlant)"},
         "onset": onset, "detector": detector,
         "nrmse_definition": "rms(error)/rms(reference) of absolute floor accelerations, both zero-phase "
                             "low-passed at 20 Hz; floor 1 is the physical story, floor 2 the numerical one; "

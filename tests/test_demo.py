@@ -74,9 +74,11 @@ def test_compensation_bundles_load_and_compensation_helps(demo):
     for ch, c in comp.items():
         filt = load_bundle(c["bundle"], fs=1000.0).make_filter(ch)
         assert filt.step(0.0) == 0.0  # a linear filter at rest stays at rest
-        # measured, not predicted: the compensated path lags far less than the raw one
-        assert c["compensated"]["phase_deg"] < 0.5 * c["uncompensated"]["phase_deg"], ch
-    for ch in ("table_pos", "table_acc"):  # the tolerance, as in test_compensation_twin
+        # measured, not predicted: the compensated path lags far less than the raw one (the cart, with its
+        # drive feed-forward, is inside the tolerance raw: there compensation must still not make it worse)
+        raw = c["uncompensated"]["phase_deg"]
+        assert c["compensated"]["phase_deg"] < (0.5 * raw if raw > 3.0 else raw), ch
+    for ch in ("table_pos", "table_acc", "cart1_pos"):  # the tolerance, as in test_compensation_twin
         assert comp[ch]["meets_tolerance"], (ch, comp[ch]["compensated"])
 
 

@@ -47,16 +47,20 @@ MEASURE_BAND = (0.5, 10.0)
 #: encoder counts (22.7 um each) and dominates the cart's Coulomb friction.
 CART_RMS_ACC = 1.0
 CART_HIGHPASS = 0.5  # Hz, the BLWN default
-#: channel -> (run, kind, fit orders (n_zeros, n_poles), unit, gain bound override in dB or None).
-#: A run is a configuration and what is excited: "bottom+cart" excites cart 1 alone (the
+#: Band of the rational fits, Hz: past the BLWN's 10 Hz cutoff, where a smooth physical response still shows.
+FIT_BAND = (0.3, 30.0)
+#: channel -> (run, kind, fit orders (n_zeros, n_poles), unit, gain bound override in dB or None, fit band or
+#: None for FIT_BAND).  A run is a configuration and what is excited: "bottom+cart" excites cart 1 alone (the
 #: table excitation would move the floor under it and swamp its tracking FRF).
 CHANNELS = {
-    "table_pos": ("table", "actuator", (1, 2), "m", None),
-    "table_acc": ("table", "sensor", (0, 2), "m/s^2", None),
-    "floor2_acc": ("top", "sensor", (0, 2), "m/s^2", None),
-    "floor1_acc": ("bottom", "sensor", (0, 2), "m/s^2", None),
-    # the cart's 6 Hz PD position loop needs about +25 dB at 20 Hz to be flat to 10 Hz
-    "cart1_pos": ("bottom+cart", "actuator", (1, 2), "m", 30.0),
+    "table_pos": ("table", "actuator", (1, 2), "m", None, None),
+    "table_acc": ("table", "sensor", (0, 2), "m/s^2", None, None),
+    "floor2_acc": ("top", "sensor", (0, 2), "m/s^2", None, None),
+    "floor1_acc": ("bottom", "sensor", (0, 2), "m/s^2", None, None),
+    # the cart runs with the identified drive's feed-forward under its PD loop (record_run's cart_drive):
+    # near unity with a 1 ms delay to 10 Hz; above the excitation its friction-dominated FRF is noise, so
+    # the fit stops at 12 Hz
+    "cart1_pos": ("bottom+cart", "actuator", (1, 2), "m", None, (0.3, 12.0)),
 }
 
 
@@ -68,7 +72,8 @@ def _excitations(duration, seed, run):
     return blwn(duration, fs=FS, seed=seed), None
 
 
-def record_run(config, table_cmd, cart_cmd=None, *, seed=0, variation=0.0, table_filter=None, cart_filter=None):
+def record_run(config, table_cmd, cart_cmd=None, *, seed=0, variation=0.0, table_filter=None, cart_filter=None,
+               cart_drive=None, floor_inertia=True):
     """Play commands on the twin and record calibrated and true signals.
 
     Parameters
@@ -81,6 +86,14 @@ def record_run(config, table_cmd, cart_cmd=None, *, seed=0, variation=0.0, table
         Twin seed and unit-to-unit variation.
     table_filter, cart_filter : SosFilter, optional
         Runtime compensators applied to the commands sample by sample.
+    cart_drive : rths_design.sysid.cart.CartDriveModel, optional
+        Identified cart drive: the cart's position loop then gets the
+        model-based feed-forward ``(m a + beta v + F_c tanh(v / v_s)) / alpha``
+        of the written reference's velocity and acceleration (backward
+        differences), so the PD loop only corrects what the model misses.
+    floor_inertia : bool
+        With ``cart_drive``: add the measured floor acceleration to ``a``
+        (the cart rides on a floor that its own reaction moves).
 
     Returns
     -------
@@ -97,8 +110,9 @@ def record_run(config, table_cmd, cart_cmd=None, *, seed=0, variation=0.0, table
     n = table_cmd.size
     cart = {"bottom": 1}.get(config)
     keys = ["table_pos", "table_acc", "floor1_acc", "floor2_acc", "cart1_pos", "cart2_pos",
-            "true_table_acc", "true_floor1_acc", "true_floor2_acc", "written_table", "written_cart"]
+            "true_table_acc", "true_floor1_acc", "true_floor2_acc", "written_table", "written_cart", "cart_volts"]
     out = {k: np.zeros(n) for k in keys}
+    prev = [0.0, 0.0]  # the written cart reference one and two samples back
     try:
         rig.start()
         for k in range(n):
@@ -114,7 +128,16 @@ def record_run(config, table_cmd, cart_cmd=None, *, seed=0, variation=0.0, table
             out["written_table"][k] = ref
             out["written_cart"][k] = cref
             if cart == 1:
-                rig.write(ref, cart1_ref=cref)
+                ff = 0.0
+                if cart_drive is not None:
+                    v_ref = (cref - prev[0]) * FS
+                    a_ref = (cref - 2.0 * prev[0] + prev[1]) * FS * FS
+                    if floor_inertia:
+                        a_ref += s.floor1_acc
+                    ff = float(cart_drive.feedforward(a_ref, v_ref))
+                prev[1], prev[0] = prev[0], cref
+                rig.write(ref, cart1_ref=cref, cart1_ff=ff)
+                out["cart_volts"][k] = rig.cart_volts[1]
             else:
                 rig.write(ref)
             # after the write (outside the timed read-to-write span); the state is still this sample's
@@ -127,6 +150,33 @@ def record_run(config, table_cmd, cart_cmd=None, *, seed=0, variation=0.0, table
     return out
 
 
+#: Floor accelerometer delay assumed by the cart drive fit when floor1_acc was not fitted in the same check
+#: (the twin's 50 Hz, zeta 0.7 low-pass: 2 zeta / w_n).
+NOMINAL_SENSOR_DELAY = 2 * 0.7 / (2 * np.pi * 50.0)
+
+
+def _identify_drive(seed, variation, sensor_delay=None, duration=30.0):
+    """Cart drive model from a multisine run under the PD loop (``CartDriveFit``), and its report.
+
+    The written voltage, the cart's encoder and the floor accelerometer
+    (delayed by ``sensor_delay``, s) give ``alpha``, ``beta`` and ``F_c``;
+    the mass is the cart's with two weights, the latency the card's 1.5
+    samples.
+    """
+    from rths_design.sysid.cart import CartDriveFit, cart_drive_test_signal
+    from rths_runtime import rig as rig_mod
+
+    delay = NOMINAL_SENSOR_DELAY if sensor_delay is None else float(sensor_delay)
+    cmd = cart_drive_test_signal(duration=duration, seed=seed).displacement
+    run = record_run("bottom", np.zeros(cmd.size), cmd, seed=seed, variation=variation)
+    fit = CartDriveFit(mass=rig_mod.CART_DESIGN_MASS, latency=1.5 / FS, floor_acc_delay=delay).fit(
+        run["cart_volts"], run["cart1_pos"], FS, floor_acc=run["floor1_acc"])
+    m = fit.model_
+    return m, {"mass": m.mass, "force_per_volt": m.force_per_volt, "back_emf": m.back_emf, "viscous": m.viscous,
+               "coulomb": m.coulomb, "bias": m.bias, "damping": m.damping, "r2": fit.report_["r2"],
+               "floor_acc_delay_ms": 1e3 * delay}
+
+
 def _pair(channel, run, table_cmd, cart_cmd):
     """(input, output) of a channel's path in a run: desired command -> position, truth -> sensor."""
     if channel == "table_pos":
@@ -136,12 +186,12 @@ def _pair(channel, run, table_cmd, cart_cmd):
     return run[f"true_{channel}"], run[channel]
 
 
-def _fit(u, y, orders):
+def _fit(u, y, orders, band=FIT_BAND):
     from rths_design.sysid.fit import fit_frf
     from rths_design.sysid.frf import estimate_frf as sysid_frf
 
-    frf = sysid_frf(u, y, FS, nperseg=4000, band=(0.3, 30.0))
-    fit = fit_frf(frf, orders[0], orders[1], delay="auto", band=(0.3, 30.0))
+    frf = sysid_frf(u, y, FS, nperseg=4000, band=band)
+    fit = fit_frf(frf, orders[0], orders[1], delay="auto", band=band)
     return fit.results_[0] if hasattr(fit, "results_") else fit
 
 
@@ -173,7 +223,9 @@ def check_twin(*, variation=0.0, seed=0, duration=30.0, max_hf_gain_db=12.0, cha
         identification run's measured FRF; the inverse's entry is its error
         message when it cannot meet the bound), the fit delay and the
         measured FRFs (``f``, ``H_uncomp``, ``H_comp``) and, under ``id``, the
-        identification FRF and both designs.
+        identification FRF and both designs; a cart channel also has
+        ``cart_drive``, the identified :class:`~rths_design.sysid.cart.CartDriveModel`
+        fields (SI) with ``damping``, ``r2`` and the floor accelerometer delay used.
     """
     from rths_runtime.bundle import load_bundle
 
@@ -187,16 +239,22 @@ def check_twin(*, variation=0.0, seed=0, duration=30.0, max_hf_gain_db=12.0, cha
             if ch not in CHANNELS:
                 raise InputError(f"channel must be one of {', '.join(CHANNELS)}, got {ch!r}")
             by_config.setdefault(CHANNELS[ch][0], []).append(ch)
+        sensor_delay = {}
         for run, chans in by_config.items():
             config = run.split("+")[0]
+            drive = None
+            if run.endswith("+cart"):
+                drive, drive_report = _identify_drive(seed, variation, sensor_delay.get("floor1_acc"))
             t_id, c_id = _excitations(duration, 1, run)
-            run_id = record_run(config, t_id, c_id, seed=seed, variation=variation)
+            run_id = record_run(config, t_id, c_id, seed=seed, variation=variation, cart_drive=drive)
             filters, designs = {}, {}
             for ch in chans:
-                _, kind, orders, unit, bound = CHANNELS[ch]
+                _, kind, orders, unit, bound, band = CHANNELS[ch]
                 bound = max_hf_gain_db if bound is None else bound
                 u, y = _pair(ch, run_id, t_id, c_id)
-                fit = _fit(u, y, orders)
+                fit = _fit(u, y, orders, FIT_BAND if band is None else band)
+                if kind == "sensor":  # its delay in the band, for the cart drive fit's floor accelerometer
+                    sensor_delay[ch] = float(-np.angle(fit.frequency_response(np.array([0.5]))[0]) / (2 * np.pi * 0.5))
                 C = design_convex(fit.tf, fit.delay, BAND, fs=FS, max_hf_gain_db=bound)
                 # both designs on the same measured FRF (the identification run's)
                 f_id, H_id, _ = estimate_frf(u, y, FS, nperseg=4000)
@@ -218,9 +276,9 @@ def check_twin(*, variation=0.0, seed=0, duration=30.0, max_hf_gain_db=12.0, cha
             t_v, c_v = _excitations(duration, 2, run)
             table_f = filters.get("table_pos")
             cart_f = next((filters[ch] for ch in chans if ch.startswith("cart")), None)
-            run_un = record_run(config, t_v, c_v, seed=seed, variation=variation)
+            run_un = record_run(config, t_v, c_v, seed=seed, variation=variation, cart_drive=drive)
             run_co = record_run(config, t_v, c_v, seed=seed, variation=variation, table_filter=table_f,
-                                cart_filter=cart_f)
+                                cart_filter=cart_f, cart_drive=drive)
             for ch in chans:
                 fit, C, inv, kind = designs[ch]
                 u_un, y_un = _pair(ch, run_un, t_v, c_v)
@@ -245,6 +303,8 @@ def check_twin(*, variation=0.0, seed=0, duration=30.0, max_hf_gain_db=12.0, cha
                     "min_coherence": float(coh[(f >= MEASURE_BAND[0]) & (f <= MEASURE_BAND[1])].min()),
                     "f": f, "H_uncomp": H_un, "H_comp": H_co,
                 }
+                if drive is not None and ch.startswith("cart"):
+                    results[ch]["cart_drive"] = drive_report
     finally:
         if tmp is not None:
             tmp.cleanup()
