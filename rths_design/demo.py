@@ -1282,7 +1282,15 @@ def _r2_bundle(ctx):
                       sensor_hz=2 * zeta / sensor / (2 * np.pi), sensor_zeta=zeta,
                       velocity_filter_hz=R.VELOCITY_FILTER_HZ)
     loop = realization2(cart_mode="drive", bundle=doc, plant=plant)
-    return load_test_bundle(path, fs=FS), doc, loop, source
+    # the same loop with the mass path uncompensated (K_m = 1) and with the first-order lead, for comparison
+    io = {"input": {"name": "floor1_acc", "unit": "m/s^2"}, "output": {"name": "floor1_acc", "unit": "m/s^2"}}
+    others = {}
+    for label, comp in (("uncompensated (K_m = 1)", dict(io, sos=[[1.0, 0.0, 0.0, 1.0, 0.0, 0.0]])),
+                        ("first-order lead (mass=lead)", "lead")):
+        alt = build_test_bundle(2, building, 1, FS, delays={"sensor": sensor}, compensators={"mass": comp},
+                                cart=cart)
+        others[label] = realization2(cart_mode="drive", bundle=alt, plant=plant).margin()
+    return load_test_bundle(path, fs=FS), doc, loop, source, others
 
 
 def _growth(energy, start, window=1.0):
@@ -1389,8 +1397,10 @@ def step_realization2(ctx):
     from rths_design.lab import play
     from rths_design.sysid.excitation import blwn
 
-    bundle, _, loop, drive_source = _r2_bundle(ctx)
+    bundle, _, loop, drive_source, other_margins = _r2_bundle(ctx)
     margin = loop.margin()
+    for label, m in other_margins.items():
+        ctx.log(f"  predicted margin with the mass path {label}: {1e3 * m.tau:.2f} ms")
     ctx.log(f"  sensor delay {1e3 * bundle.delays['sensor']:.2f} ms, washout {bundle.cart['washout_hz']:g} Hz, cart "
             f"drive {drive_source}; predicted margin (extra floor-1 sensor delay) {1e3 * margin.tau:.2f} ms at "
             f"{margin.omega / (2 * np.pi):.2f} Hz")
@@ -1452,6 +1462,8 @@ def step_realization2(ctx):
         "modes": modes, "blwn_floors": blwn_err, "earthquakes": quakes,
         "margin": {"predicted_ms": 1e3 * margin.tau, "omega_hz": margin.omega / (2 * np.pi),
                    "neutral": bool(margin.neutral), "cart_drive": drive_source,
+                   "compensator": "mass=auto (mass_path_compensator)",
+                   "alternatives_ms": {k: 1e3 * m.tau for k, m in other_margins.items()},
                    "model": "realization2(cart_mode='drive', bundle=..., plant=identified CartPlant)"},
         "onset": onset, "detector": detector,
         "nrmse_definition": "rms(error)/rms(reference) of absolute floor accelerations, both zero-phase "
@@ -1477,6 +1489,11 @@ def step_realization2(ctx):
                      100 * q["floors"]["floor2_acc"]["peak_error"],
                      100 * q["floors_measured"]["floor1_acc"]["nrmse"],
                      100 * q["floors_measured"]["floor2_acc"]["nrmse"]] for q in quakes]},
+        {"title": "Predicted delay margin (extra floor-1 sensor delay) of the identified loop's drive model, by "
+                  "mass-path compensation: compensation buys accuracy with margin",
+         "columns": ["mass path", "margin (ms)"],
+         "rows": [["convex-optimal (mass=auto, used)", 1e3 * margin.tau]]
+                 + [[k, 1e3 * m.tau] for k, m in other_margins.items()]},
         {"title": f"Delay margin predicted by the drive model ({1e3 * margin.tau:.2f} ms of extra floor-1 "
                   "sensor delay) against the twin: free-vibration energy growth after the table stops",
          "columns": ["extra delay (ms)", "x margin", "energy growth (1/s)", "stopped", "verdict",

@@ -193,7 +193,10 @@ def test_realization2_reproduces_the_full_test_and_its_margin_holds(demo):
     assert det["peak_cart1_pos_m"] < R.CART_STROKE and det["peak_table_pos_m"] < R.TABLE_SOFT_STROKE
     assert {"r2_frf", "r2_quake1"} <= set(r2["figures"])
     # the step supplies the report's tables and the paper comparison
-    assert len(r2["tables"]) == 3 and [p["key"] for p in r2["paper"]] == ["r2_mode_1_hz", "r2_mode_2_hz"]
+    assert len(r2["tables"]) == 4 and [p["key"] for p in r2["paper"]] == ["r2_mode_1_hz", "r2_mode_2_hz"]
+    # the mass-path compensation costs margin (the price of its accuracy): K_m = 1 tolerates the most delay
+    alt = r2["margin"]["alternatives_ms"]
+    assert alt["uncompensated (K_m = 1)"] > alt["first-order lead (mass=lead)"] > 0.9 * r2["margin"]["predicted_ms"]
 
 
 def test_highrise_top_has_more_modes_and_a_stroke_check(demo):
