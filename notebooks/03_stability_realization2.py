@@ -130,8 +130,10 @@ print("rightmost roots (1/s):", np.round(roots, 2))
 
 # %% [markdown]
 # This is why every compensator in this project has a **bound on its gain above the band**
-# (`max_hf_gain_db`, notebook 2), and why the runtime's mass-path lead has a high-frequency gain of 1.3
-# at most: $0.72 \times 1.3 = 0.93$ stays below the 0.95 the bundle builder accepts.
+# (`max_hf_gain_db`, notebook 2), and why the runtime's mass-path compensator (`mass=auto`) is designed so
+# that $(m_{AMD} + dm)/p\,|K_m H_s| \le 0.93$ above 10 Hz, $H_s$ the accelerometer's 50 Hz low-pass: below
+# the 0.95 the bundle builder accepts. Bounding the path rather than $K_m$ alone lets $K_m$ rise where the
+# sensor rolls off, which buys a flat in-band gain (docs/rths-loops.md, "Neutral loop").
 #
 # ## 3. The cart as a position servo
 #
