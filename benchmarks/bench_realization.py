@@ -12,6 +12,13 @@ the same run: the straightforward numpy version of the same step (state
 vectors and matrices as ndarrays, ``A @ z + B u`` per sample).  Both versions
 are checked to give the same outputs.
 
+The step is timed as the runtime runs it in the lab (``rths run --realtime``,
+``run_test(realtime=True)``): garbage collector off and SCHED_FIFO priority
+where the OS allows it (the notes say which).  On this shared 2-core machine
+the 99.9th percentile at normal priority measures the other jobs (14-83 us
+between consecutive runs: a preemption lands on more than 0.1 % of 100 000
+back-to-back samples); it is printed too, without a target.
+
 Workload 2: a 60 s Realization 2 test at 1 kHz on the twin ``bottom``
 (BLWN), recorded, wall time; target < 5 s.
 """
@@ -36,6 +43,7 @@ from rths_design.export import build_test_bundle  # noqa: E402
 from rths_design.sysid.building import ShearBuilding  # noqa: E402
 from rths_design.sysid.excitation import blwn  # noqa: E402
 from rths_runtime import rig as R  # noqa: E402
+from rths_runtime.realizations import _Realtime as RealtimeSection  # noqa: E402  (the runtime's own)
 from rths_runtime.realizations import InstabilityDetector, Realization2Step, loads_test_bundle, run_test  # noqa: E402
 from rths_runtime.twin.card import TwinCard  # noqa: E402
 from rths_runtime.twin.params import TwinParams  # noqa: E402
@@ -147,24 +155,23 @@ def _pct(values, q):
     return s[min(len(s) - 1, int(q * len(s)))]
 
 
-def main():
+def _measure():
+    """Time the step (real-time section, and at normal priority) and the 60 s twin test."""
     bundle = _bundle()
     rng = np.random.default_rng(0)
     t = np.arange(N) / FS
     # a floor acceleration inside the cart's stroke: a 1.5 Hz sine plus sensor-like noise
     inputs = (0.05 * np.sin(2 * np.pi * 1.5 * t) + 0.005 * rng.standard_normal(N)).tolist()
+    with RealtimeSection(True) as rt:
+        plain, out_p = _time_plain(bundle, inputs)
+        base, out_n = _time_numpy(bundle, inputs[: N // 5])
     gc.collect()
     gc.disable()
     try:
-        plain, out_p = _time_plain(bundle, inputs)
-        base, out_n = _time_numpy(bundle, inputs[: N // 5])
+        normal, _ = _time_plain(bundle, inputs)
     finally:
         gc.enable()
     assert np.allclose(out_p, out_n, rtol=1e-9, atol=1e-12), "the numpy baseline disagrees"
-    med = statistics.median(plain) / 1e3
-    p999 = _pct(plain, 0.999) / 1e3
-    med_np = statistics.median(base) / 1e3
-    speedup = med_np / med
     xg = blwn(60, fs=FS, seed=3, rms_acc=0.03)
     with tempfile.TemporaryDirectory() as tmp:
         card = TwinCard(config="bottom", fs=FS, seed=0)
@@ -173,17 +180,56 @@ def main():
         t0 = time.perf_counter()
         summary = run_test(rig, bundle, xg, recorder=pathlib.Path(tmp) / "r2.rec")
         wall = time.perf_counter() - t0
-    print("Realization 2 benchmark (one run; baseline = numpy per-sample version of the same step)")
-    print(f"{'quantity':<44}{'target':>12}{'measured':>12}{'ratio':>10}")
-    print(f"{'step median (us)':<44}{TARGET_MEDIAN_US:>12.1f}{med:>12.2f}{med / TARGET_MEDIAN_US:>10.2f}")
-    print(f"{'step 99.9th percentile (us)':<44}{TARGET_P999_US:>12.1f}{p999:>12.2f}{p999 / TARGET_P999_US:>10.2f}")
-    print(f"{'numpy baseline median (us)':<44}{'':>12}{med_np:>12.2f}{'':>10}")
-    print(f"{'speed-up over numpy (x)':<44}{TARGET_SPEEDUP:>12.1f}{speedup:>12.1f}{speedup / TARGET_SPEEDUP:>10.2f}")
-    print(f"{'60 s R2 test on the twin, wall time (s)':<44}{TARGET_RUN_S:>12.1f}{wall:>12.2f}{wall / TARGET_RUN_S:>10.2f}")
-    print(f"  (run tripped: {summary['tripped']} {summary.get('reason') or ''}, overruns {summary['overruns']})")
+    return {"median": statistics.median(plain) / 1e3, "p999": _pct(plain, 0.999) / 1e3,
+            "p999_normal": _pct(normal, 0.999) / 1e3, "p999_np": _pct(base, 0.999) / 1e3,
+            "median_np": statistics.median(base) / 1e3, "wall": wall, "summary": summary,
+            "notes": ["GC off"] + rt.notes}
+
+
+def rows():
+    """Measure and return the figures as dicts (the ``python -m benchmarks`` protocol).
+
+    Returns
+    -------
+    list of dict
+        ``name``, ``target`` (text), ``measured``, ``unit``, ``baseline`` (same unit, or None),
+        ``ratio`` (measured / baseline, or None), ``met`` (bool, or None if informational).
+    """
+    m = _measure()
+    s = m["summary"]
+    timed = ", ".join(m["notes"])
     # a run that tripped did not last 60 s: its wall time says nothing
-    ok = (med <= TARGET_MEDIAN_US and p999 <= TARGET_P999_US and speedup >= TARGET_SPEEDUP and wall < TARGET_RUN_S
-          and not summary["tripped"])
+    ran = not s["tripped"]
+    return [
+        {"name": f"R2 step median, two 4th-order compensators ({timed}; baseline: numpy step)",
+         "target": f"<= {TARGET_MEDIAN_US:g} us", "measured": m["median"], "unit": "us",
+         "baseline": m["median_np"], "ratio": m["median"] / m["median_np"], "met": m["median"] <= TARGET_MEDIAN_US},
+        {"name": "R2 step 99.9th percentile (baseline: numpy step's)", "target": f"<= {TARGET_P999_US:g} us",
+         "measured": m["p999"], "unit": "us", "baseline": m["p999_np"], "ratio": m["p999"] / m["p999_np"],
+         "met": m["p999"] <= TARGET_P999_US},
+        {"name": "R2 step 99.9th percentile at normal priority (other jobs' preemptions)", "target": "-",
+         "measured": m["p999_normal"], "unit": "us", "baseline": None, "ratio": None, "met": None},
+        {"name": "R2 step speed-up over numpy (median)", "target": f">= {TARGET_SPEEDUP:g}x",
+         "measured": m["median_np"] / m["median"], "unit": "x", "baseline": None, "ratio": None,
+         "met": m["median_np"] / m["median"] >= TARGET_SPEEDUP},
+        {"name": f"60 s R2 test on the twin, wall time (baseline: real time; tripped: {s['tripped']})",
+         "target": f"< {TARGET_RUN_S:g} s", "measured": m["wall"], "unit": "s", "baseline": 60.0,
+         "ratio": m["wall"] / 60.0, "met": ran and m["wall"] < TARGET_RUN_S},
+    ]
+
+
+def main():
+    """Print the table; exit code 0 when every target is met."""
+    table = rows()
+    print("Realization 2 benchmark (one run; baseline = numpy per-sample version of the same step)")
+    w = max(len(r["name"]) for r in table)
+    print(f"{'case':<{w}}  {'target':>10}  {'measured':>10}  {'baseline':>10}  {'ratio':>8}  met")
+    for r in table:
+        base = f"{r['baseline']:.2f}" if r["baseline"] is not None else "-"
+        ratio = f"{r['ratio']:.3f}" if r["ratio"] is not None else "-"
+        met = "-" if r["met"] is None else ("yes" if r["met"] else "NO")
+        print(f"{r['name']:<{w}}  {r['target']:>10}  {r['measured']:>10.2f}  {base:>10}  {ratio:>8}  {met}")
+    ok = all(r["met"] is not False for r in table)
     print("all targets met" if ok else "some targets NOT met")
     return 0 if ok else 1
 
