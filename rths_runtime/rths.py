@@ -1,7 +1,8 @@
-"""Outer loops on the rig.  For now: open-loop playback of a table command.
+"""Outer loops on the rig: open-loop playback of a table command (and of a free cart's).
 
-Realization 1 and 2 (the RTHS loops) will live here too; they use the same
-split per-sample API of :class:`rths_runtime.rig.Rig` (``read`` then ``write``).
+The RTHS loops (Realization 1 and 2) are in :mod:`rths_runtime.realizations`;
+all use the same split per-sample API of :class:`rths_runtime.rig.Rig`
+(``read`` then ``write``).
 """
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ import math
 from rths_runtime import rig as _rig
 from rths_runtime.errors import InterlockTrip, RuntimeFault
 
-__all__ = ["PlaybackError", "open_rig", "run_playback", "status_line", "STATUS_PERIOD"]
+__all__ = ["PlaybackError", "CartFeedForward", "open_rig", "run_playback", "status_line", "STATUS_PERIOD"]
 
 #: s of run time between two status-callback calls.
 STATUS_PERIOD = 0.1
@@ -100,21 +101,88 @@ def status_line(t, peaks, overruns):
             f"| overruns {overruns}")
 
 
-def _validate_command(table_cmd):
+class CartFeedForward:
+    """Model-based feed-forward voltage of a cart's position loop, one sample at a time.
+
+    ``V = (m (a_ref + a_floor) + beta v_ref + F_c tanh(v_ref / v_s)) / alpha``
+    with ``v_ref``, ``a_ref`` the backward differences of the written
+    reference and ``a_floor`` the measured absolute acceleration of the
+    cart's floor (its inertia: the cart's own reaction moves the floor).
+    With the identified drive (``rths_design.sysid.cart.CartDriveFit``) the
+    rig's PD loop only corrects what the model misses; on the twin this takes
+    the cart's tracking from 2.4 dB / 57 deg to 0.3 dB / 2.2 deg over 0.5-10 Hz
+    (docs/compensation.md).
+
+    Parameters
+    ----------
+    mass : float
+        Moving cart mass, kg.
+    force_per_volt : float
+        ``alpha``, N/V.
+    damping : float
+        ``beta``, back-EMF plus viscous, N s/m.
+    coulomb : float
+        ``F_c``, N.
+    fs : float
+        Loop rate, Hz.
+    v_smooth : float
+        ``v_s``, m/s.
+    """
+
+    __slots__ = ("mass", "alpha", "damping", "coulomb", "v_smooth", "fs", "_r1", "_r2")
+
+    def __init__(self, mass, force_per_volt, damping, coulomb, fs, v_smooth=1e-3):
+        values = {"mass": mass, "force_per_volt": force_per_volt, "damping": damping, "coulomb": coulomb,
+                  "fs": fs, "v_smooth": v_smooth}
+        for name, v in values.items():
+            if not (isinstance(v, (int, float)) and math.isfinite(v)) or v < 0 or (
+                    v == 0 and name in ("mass", "force_per_volt", "fs", "v_smooth")):
+                raise PlaybackError(f"cart feed-forward: {name} must be a finite number > 0 (>= 0 for damping "
+                                    f"and coulomb), got {v!r}")
+        self.mass, self.alpha, self.damping = float(mass), float(force_per_volt), float(damping)
+        self.coulomb, self.fs, self.v_smooth = float(coulomb), float(fs), float(v_smooth)
+        self._r1 = self._r2 = 0.0
+
+    def step(self, ref, floor_acc):
+        """Feed-forward voltage for this sample.
+
+        Parameters
+        ----------
+        ref : float
+            The cart's position reference written this sample, m.
+        floor_acc : float
+            Measured absolute acceleration of the cart's floor, m/s^2.
+
+        Returns
+        -------
+        float
+            Volts, to pass as the rig's ``cartN_ff``.
+        """
+        fs = self.fs
+        v = (ref - self._r1) * fs
+        a = (ref - 2.0 * self._r1 + self._r2) * fs * fs
+        self._r2 = self._r1
+        self._r1 = ref
+        return (self.mass * (a + floor_acc) + self.damping * v + self.coulomb * math.tanh(v / self.v_smooth)) \
+            / self.alpha
+
+
+def _validate_command(table_cmd, name="table_cmd"):
     try:
         cmd = [float(x) for x in table_cmd]
     except (TypeError, ValueError) as exc:
-        raise PlaybackError(f"table_cmd must be a sequence of numbers (m): {exc}") from exc
+        raise PlaybackError(f"{name} must be a sequence of numbers (m): {exc}") from exc
     if not cmd:
-        raise PlaybackError("table_cmd is empty")
+        raise PlaybackError(f"{name} is empty")
     for k, x in enumerate(cmd):
         if not math.isfinite(x):
-            raise PlaybackError(f"table_cmd[{k}] = {x!r} is not finite")
+            raise PlaybackError(f"{name}[{k}] = {x!r} is not finite")
     return cmd
 
 
-def run_playback(rig, table_cmd, recorder=None, status=None, raise_on_trip=False):
-    """Play a table displacement command open loop on the rig.
+def run_playback(rig, table_cmd, recorder=None, status=None, raise_on_trip=False, cart_cmd=None, cart=1,
+                 cart_ff=None):
+    """Play a table displacement command (and a free cart's position command) open loop on the rig.
 
     Parameters
     ----------
@@ -133,6 +201,14 @@ def run_playback(rig, table_cmd, recorder=None, status=None, raise_on_trip=False
     raise_on_trip : bool
         Re-raise the :class:`~rths_runtime.errors.InterlockTrip` after the
         summary is recorded (default: return the summary with ``tripped``).
+    cart_cmd : sequence of float, optional
+        Position command of cart ``cart`` relative to its floor, m, as long as
+        ``table_cmd``; the cart must be free in the rig's configuration.
+    cart : int
+        Which cart ``cart_cmd`` drives (1 or 2).
+    cart_ff : CartFeedForward, optional
+        Feed-forward voltage for the cart's position loop, from the cart's
+        reference and its floor's measured acceleration.
 
     Returns
     -------
@@ -143,6 +219,19 @@ def run_playback(rig, table_cmd, recorder=None, status=None, raise_on_trip=False
         or None), ``record`` (path or None).
     """
     cmd = _validate_command(table_cmd)
+    ccmd = None
+    if cart_cmd is not None:
+        ccmd = _validate_command(cart_cmd, f"cart{cart}_cmd")
+        if len(ccmd) != len(cmd):
+            raise PlaybackError(f"cart{cart}_cmd has {len(ccmd)} samples but table_cmd has {len(cmd)}")
+        if cart not in rig.carts:
+            raise PlaybackError(f"cart {cart} is not free in configuration {rig.config!r} (free: "
+                                f"{list(rig.carts) or 'none'})")
+        if abs(ccmd[0]) > 1e-5:
+            raise PlaybackError(f"cart{cart}_cmd starts at {1e3 * ccmd[0]:.3g} mm; it must start at rest at 0")
+    elif cart_ff is not None:
+        raise PlaybackError("cart_ff needs a cart_cmd")
+    floor_field = f"floor{cart}_acc"
     if recorder is not None:
         rig.attach_recorder(recorder)
     peaks = {name: 0.0 for name in _PEAK_FIELDS}
@@ -160,7 +249,15 @@ def run_playback(rig, table_cmd, recorder=None, status=None, raise_on_trip=False
                 rig.start()
             for k, ref in enumerate(cmd):
                 s = rig.read()
-                rig.write(ref)
+                if ccmd is None:
+                    rig.write(ref)
+                else:
+                    c = ccmd[k]
+                    ff = cart_ff.step(c, getattr(s, floor_field)) if cart_ff is not None else 0.0
+                    if cart == 1:
+                        rig.write(ref, cart1_ref=c, cart1_ff=ff)
+                    else:
+                        rig.write(ref, cart2_ref=c, cart2_ff=ff)
                 n = k + 1
                 e = abs(ref - s.table_pos)
                 if e > err_peak:

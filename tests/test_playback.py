@@ -151,3 +151,35 @@ def test_raise_on_trip(tmp_path):
     with pytest.raises(InterlockTrip, match="amp_fault"):
         run_playback(rig, command(500), raise_on_trip=True)
     rig.card.close()
+
+
+def test_cart_feedforward_matches_the_drive_models_inverse():
+    # independent reference: rths_design's numpy inverse model on the backward differences of the reference
+    from rths_design.sysid.cart import CartDriveModel
+    from rths_runtime.rths import CartFeedForward
+
+    drive = CartDriveModel(0.65, 1.73, 7.7, 3.0, 0.3)
+    fs = 1000.0
+    rng = np.random.default_rng(4)
+    ref = np.cumsum(rng.normal(scale=1e-5, size=500))
+    floor = rng.normal(scale=0.1, size=500)
+    ff = CartFeedForward(drive.mass, drive.force_per_volt, drive.damping, drive.coulomb, fs)
+    got = [ff.step(float(r), float(a)) for r, a in zip(ref, floor)]
+    padded = np.r_[0.0, 0.0, ref]
+    v = np.diff(padded)[1:] * fs
+    acc = np.diff(padded, 2) * fs * fs
+    assert np.allclose(got, drive.feedforward(acc + floor, v), rtol=1e-12, atol=1e-12)
+
+
+def test_cart_playback_refuses_bad_input():
+    from rths_runtime.rths import CartFeedForward
+    from rths_runtime.twin.card import TwinCard
+
+    with pytest.raises(PlaybackError, match="force_per_volt"):
+        CartFeedForward(0.65, 0.0, 10.0, 0.3, 1000.0)
+    rig = R.Rig(TwinCard(config="bottom", fs=1000.0), "bottom", fs=1000.0)
+    with pytest.raises(PlaybackError, match="samples but table_cmd"):
+        run_playback(rig, [0.0] * 10, cart_cmd=[0.0] * 9)
+    with pytest.raises(PlaybackError, match="cart 2 is not free"):
+        run_playback(rig, [0.0] * 10, cart_cmd=[0.0] * 10, cart=2)
+    assert not rig.started  # nothing moved

@@ -1,9 +1,13 @@
-"""``rths excite``: write excitation records (table displacement commands).
+"""``rths excite``: write excitation records (table or cart displacement commands).
 
-``rths excite blwn --duration S [--fs HZ] [--cutoff HZ] [--rms X] [--seed N] -o FILE``
-writes a record with one channel, ``table_cmd`` (m), loadable by
-:func:`rths_design.io.load_record` and playable by ``rths run``.  The kinds of
-excitation are subcommands so others (multisines, sweeps) slot in beside ``blwn``.
+``rths excite blwn --duration S [--fs HZ] [--cutoff HZ] [--rms X] [--seed N] [--channel CH] -o FILE``
+writes a record with one channel, ``table_cmd`` (m; or ``cart1_cmd``/``cart2_cmd``,
+a cart's position relative to its floor, checked against the cart's limits),
+loadable by :func:`rths_design.io.load_record` and playable by ``rths run``.
+``rths excite cart-drive [--duration S] [--rms X] [--seed N] [--cart N] -o FILE``
+writes the cart drive test (a multisine, :func:`rths_design.sysid.cart.cart_drive_test_signal`)
+that ``rths cart`` identifies the drive from.  The kinds of excitation are
+subcommands so others slot in beside these.
 """
 
 from __future__ import annotations
@@ -26,6 +30,7 @@ def register(subparsers):
                                                "(channel table_cmd, m) inside the table's limits.")
     kinds = parser.add_subparsers(dest="kind", metavar="KIND", required=True)
     _register_blwn(kinds)
+    _register_cart_drive(kinds)
 
 
 def _common(parser):
@@ -49,24 +54,56 @@ def _register_blwn(kinds):
     p.add_argument("--highpass", type=float, default=None, metavar="HZ",
                    help="high-pass corner bounding the displacement, Hz (default 0.5)")
     p.add_argument("--taper", type=float, default=1.0, metavar="S", help="cosine taper at each end, s (default 1)")
+    p.add_argument("--channel", default="table_cmd", choices=["table_cmd", "cart1_cmd", "cart2_cmd"],
+                   help="what it drives: the table, or a free cart relative to its floor (default table_cmd)")
     _common(p)
     p.set_defaults(func=_run_blwn)
 
 
+def _register_cart_drive(kinds):
+    p = kinds.add_parser("cart-drive", help="cart drive test (multisine) for rths cart",
+                         description="Multisine position command of a free cart (6 periods, 0.5-8 Hz) inside "
+                                     "its limits, to identify its drive with rths cart.")
+    p.add_argument("--duration", type=float, default=30.0, metavar="S", help="length, s (default 30)")
+    p.add_argument("--fs", type=float, default=1000.0, metavar="HZ", help="sample rate, Hz (default 1000)")
+    p.add_argument("--rms", type=float, default=0.5, metavar="X", help="cart acceleration RMS, m/s^2 (default 0.5)")
+    p.add_argument("--seed", type=int, default=0, metavar="N", help="phase seed (default 0)")
+    p.add_argument("--cart", type=int, default=1, choices=[1, 2], help="which cart (default 1)")
+    _common(p)
+    p.set_defaults(func=_run_cart_drive)
+
+
+def _run_cart_drive(args):
+    from rths_design.io import Record, save_record
+    from rths_design.limits import CART_LIMITS, check_peaks, peaks_of
+    from rths_design.sysid.cart import cart_drive_test_signal
+
+    d = cart_drive_test_signal(fs=args.fs, duration=args.duration, rms_acc=args.rms, seed=args.seed).displacement
+    name = f"cart{args.cart}_cmd"
+    params = {"kind": "cart-drive", "duration": args.duration, "fs": args.fs, "rms_acc": args.rms, "seed": args.seed}
+    path = save_record(Record(args.fs, {name: d}, {name: "m"}, {"excitation": params}), args.output)
+    report = check_peaks(peaks_of(d, args.fs), CART_LIMITS)
+    emit(args, {"output": str(path), "samples": int(d.size), "channel": name, "excitation": params,
+                "feasibility": report.as_dict()},
+         f"wrote {path}: cart drive multisine {args.duration:g} s on {name}, {args.rms:g} m/s^2 RMS\n{report.text()}")
+    return 0
+
+
 def _run_blwn(args):
     from rths_design.io import Record, save_record
-    from rths_design.limits import TABLE_LIMITS, check_peaks, peaks_of
+    from rths_design.limits import CART_LIMITS, TABLE_LIMITS, check_peaks, peaks_of
     from rths_design.sysid.excitation import BLWN_HIGHPASS, blwn
 
+    limits = TABLE_LIMITS if args.channel == "table_cmd" else CART_LIMITS
     if args.highpass is None:
         args.highpass = BLWN_HIGHPASS
     d = blwn(args.duration, fs=args.fs, cutoff=args.cutoff, rms_acc=args.rms, seed=args.seed,
-             taper=args.taper, highpass=args.highpass)
+             taper=args.taper, highpass=args.highpass, limits=limits)
     params = {"kind": "blwn", "duration": args.duration, "fs": args.fs, "cutoff": args.cutoff,
               "rms_acc": args.rms, "seed": args.seed, "highpass": args.highpass, "taper": args.taper}
-    record = Record(args.fs, {"table_cmd": d}, {"table_cmd": "m"}, {"excitation": params})
+    record = Record(args.fs, {args.channel: d}, {args.channel: "m"}, {"excitation": params})
     path = save_record(record, args.output)
-    report = check_peaks(peaks_of(d, args.fs), TABLE_LIMITS)
+    report = check_peaks(peaks_of(d, args.fs), limits)
     summary = {"output": str(path), "samples": int(d.size), "excitation": params, "feasibility": report.as_dict()}
     text = (f"wrote {path}: BLWN {args.duration:g} s at {args.fs:g} Hz, {args.rms:g} m/s^2 RMS up to "
             f"{args.cutoff:g} Hz (seed {args.seed})\n{report.text()}")

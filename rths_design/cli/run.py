@@ -1,9 +1,15 @@
 """``rths run``: play a test on the rig (the twin or the Quanser hardware) and record it.
 
-``rths run --rig twin:CONFIG|quanser[:CONFIG] --excitation FILE -o RECORD [--seed N] [--paced]``
+``rths run --rig twin:CONFIG|quanser[:CONFIG] --excitation FILE -o RECORD [--seed N] [--paced]
+[--compensator COMP.json ...] [--cart CART.json]``
 plays the ``table_cmd`` channel of FILE (any format :func:`rths_design.io.load_record`
-reads) open loop at FILE's sample rate, recording every channel to RECORD
-(the runtime's crash-safe format, readable by ``load_record``).
+reads) open loop at FILE's sample rate, and a ``cart1_cmd`` or ``cart2_cmd``
+channel on that free cart (the table then holds still unless FILE has both),
+recording every channel to RECORD (the runtime's crash-safe format, readable
+by ``load_record``).  ``--compensator`` filters a command through a filter
+bundle (its filter named ``table``/``table_pos``, or ``cartN``/``cartN_pos``,
+or its only filter for the command being played); ``--cart`` adds the
+identified drive's feed-forward (``rths cart``) to the cart's position loop.
 
 Exit codes: 0 the run completed; 2 bad input (one line on stderr, nothing
 run); 3 an interlock tripped (its one-line reason on stderr, the record is
@@ -46,11 +52,17 @@ class Plan:
         Table displacement command, m, one value per sample.
     metadata : dict, optional
         Copied into the run record's header (where the command came from).
+    cart_cmd : list of float, optional
+        Position command of cart ``cart`` relative to its floor, m.
+    cart : int
+        The cart ``cart_cmd`` drives.
     """
 
     fs: float
     table_cmd: object
     metadata: dict = field(default_factory=dict)
+    cart_cmd: object = None
+    cart: int = 1
 
 
 def register(subparsers):
@@ -89,7 +101,10 @@ def add_arguments(p):
     p.add_argument("--motion", metavar="FILE", help="with --bundle: ground motion (AT2/two-column) or a record "
                                                    "with a table_cmd channel")
     p.add_argument("--scale", type=float, default=1.0, metavar="X", help="scale of the motion (default 1)")
-    p.add_argument("--compensator", metavar="COMP.json", help="playback: table compensator filter bundle")
+    p.add_argument("--compensator", action="append", default=[], metavar="COMP.json",
+                   help="playback: compensator filter bundle for the table or the cart command (repeatable)")
+    p.add_argument("--cart", metavar="CART.json", help="playback: identified cart drive (rths cart) for the cart "
+                                                      "loop's feed-forward")
     p.add_argument("--realtime", action="store_true", help="ask for real-time priority during the loop")
 
 
@@ -100,21 +115,38 @@ def _from_excitation(args):
     from rths_design.io import load_record
     from rths_design.limits import TABLE_LIMITS, check_peaks, peaks_of
 
+    from rths_design.limits import CART_LIMITS
+
     record = load_record(args.excitation)
-    cmd = record.channel("table_cmd")
-    if record.units.get("table_cmd") not in ("m", ""):
-        raise InputError(f"{args.excitation}: table_cmd is in '{record.units['table_cmd']}', expected m")
-    if abs(cmd[0]) > START_TOLERANCE:
-        raise InputError(f"{args.excitation}: table_cmd starts at {1e3 * cmd[0]:.3g} mm; it must start at 0 "
-                         f"(within {1e3 * START_TOLERANCE:g} mm)")
-    report = check_peaks(peaks_of(cmd, record.fs), TABLE_LIMITS)
-    if not report.feasible:
-        key = report.binding
-        raise InputError(f"{args.excitation}: table_cmd {key} peak {report.peaks[key]:.4g} exceeds the table's "
-                         f"limit {report.limits[key]:.4g} (SI); scale it by at most {report.max_scale:.3g}")
+    carts = [c for c in (1, 2) if f"cart{c}_cmd" in record.channels]
+    if len(carts) > 1:
+        raise InputError(f"{args.excitation}: has both cart1_cmd and cart2_cmd; one cart per run")
+    if "table_cmd" not in record.channels and not carts:
+        record.channel("table_cmd")  # the standard one-line error naming the file and the channels it has
+    commands, peaks = {}, {}
+    for name, limits in (("table_cmd", TABLE_LIMITS), *((f"cart{c}_cmd", CART_LIMITS) for c in carts)):
+        if name not in record.channels:
+            continue
+        cmd = record.channel(name)
+        if record.units.get(name) not in ("m", ""):
+            raise InputError(f"{args.excitation}: {name} is in '{record.units[name]}', expected m")
+        if abs(cmd[0]) > START_TOLERANCE:
+            raise InputError(f"{args.excitation}: {name} starts at {1e3 * cmd[0]:.3g} mm; it must start at 0 "
+                             f"(within {1e3 * START_TOLERANCE:g} mm)")
+        report = check_peaks(peaks_of(cmd, record.fs), limits)
+        if not report.feasible:
+            key = report.binding
+            raise InputError(f"{args.excitation}: {name} {key} peak {report.peaks[key]:.4g} exceeds the "
+                             f"{limits.name}'s limit {report.limits[key]:.4g} (SI); scale it by at most "
+                             f"{report.max_scale:.3g}")
+        commands[name], peaks[name] = np.asarray(cmd, dtype=float).tolist(), report.peaks
+    n = max(len(c) for c in commands.values())
     meta = {"excitation": {"path": str(args.excitation), "metadata": record.metadata,
-                           "peaks": report.peaks}}
-    return Plan(record.fs, np.asarray(cmd, dtype=float).tolist(), meta)
+                           "peaks": peaks if carts else peaks["table_cmd"]}}
+    plan = Plan(record.fs, commands.get("table_cmd", [0.0] * n), meta)
+    if carts:
+        plan.cart, plan.cart_cmd = carts[0], commands[f"cart{carts[0]}_cmd"]
+    return plan
 
 
 def _from_motion(args):
@@ -199,24 +231,71 @@ def execute(plan, args):
     if getattr(args, "bundle", None):
         return _execute_test(plan, args)
     metadata = dict(plan.metadata, command_line={"rig": args.rig, "seed": args.seed, "paced": args.paced})
-    if getattr(args, "compensator", None):
-        from rths_runtime.bundle import load_bundle
-
-        comp = load_bundle(args.compensator, fs=plan.fs)
-        name = "table" if "table" in comp.filters else (next(iter(comp.filters)) if len(comp.filters) == 1 else None)
-        if name is None:
-            from rths_design.errors import InputError
-
-            raise InputError(f"{args.compensator}: no filter named 'table' among {sorted(comp.filters)}")
-        plan.table_cmd = comp.make_filter(name).run(plan.table_cmd)
-        metadata["compensator"] = {"path": str(args.compensator), "filter": name}
+    applied = []
+    for path in getattr(args, "compensator", None) or []:
+        applied.append(_apply_compensator(plan, path))
+    if applied:
+        metadata["compensator"] = applied[0] if len(applied) == 1 else applied
+    cart_ff = None
+    if getattr(args, "cart", None):
+        cart_ff, metadata["cart_drive"] = _cart_feedforward(plan, args.cart)
     rig = open_rig(args.rig, fs=plan.fs, seed=args.seed, paced=args.paced, recorder=args.output,
                    metadata=metadata)
+    if plan.cart_cmd is not None and plan.cart not in rig.carts:
+        rig.card.close()
+        from rths_design.errors import InputError
+
+        raise InputError(f"{args.excitation}: cart{plan.cart}_cmd needs cart {plan.cart} free; configuration "
+                         f"{rig.config!r} has {'cart ' + str(list(rig.carts)) if rig.carts else 'no free cart'} "
+                         f"(cart 1 is free in 'bottom')")
     status = (lambda line: print(line, file=sys.stderr)) if args.status else None
     try:
-        return run_playback(rig, plan.table_cmd, status=status)
+        return run_playback(rig, plan.table_cmd, status=status, cart_cmd=plan.cart_cmd, cart=plan.cart,
+                            cart_ff=cart_ff)
     finally:
         rig.card.close()
+
+
+def _apply_compensator(plan, path):
+    """Filter the plan's table or cart command through the bundle's matching filter; what was done."""
+    from rths_design.errors import InputError
+    from rths_runtime.bundle import load_bundle
+
+    comp = load_bundle(path, fs=plan.fs)
+    c = plan.cart
+    for name, target in (("table", "table"), ("table_pos", "table"), (f"cart{c}", "cart"), (f"cart{c}_pos", "cart")):
+        if name in comp.filters:
+            break
+    else:
+        if len(comp.filters) != 1:
+            raise InputError(f"{path}: no filter named table, table_pos, cart{c} or cart{c}_pos among "
+                             f"{sorted(comp.filters)}")
+        name = next(iter(comp.filters))
+        if plan.cart_cmd is not None and any(plan.table_cmd):
+            raise InputError(f"{path}: its one filter {name!r} could serve the table or cart {c}; name it "
+                             f"table_pos or cart{c}_pos")
+        target = "cart" if plan.cart_cmd is not None else "table"
+    if target == "cart":
+        if plan.cart_cmd is None:
+            raise InputError(f"{path}: its filter {name!r} is for cart {c}, but the excitation has no cart{c}_cmd")
+        plan.cart_cmd = comp.make_filter(name).run(plan.cart_cmd)
+    else:
+        plan.table_cmd = comp.make_filter(name).run(plan.table_cmd)
+    return {"path": str(path), "filter": name, "command": target}
+
+
+def _cart_feedforward(plan, path):
+    """The cart loop's feed-forward from an identified drive (``rths cart``), and its description."""
+    from rths_design.errors import InputError
+    from rths_design.sysid.cart import CartDriveModel
+    from rths_runtime.rths import CartFeedForward
+
+    if plan.cart_cmd is None:
+        raise InputError(f"--cart {path}: the excitation has no cart command (cart1_cmd or cart2_cmd) to feed forward")
+    drive = CartDriveModel.from_json(path)
+    ff = CartFeedForward(drive.mass, drive.force_per_volt, drive.damping, drive.coulomb, plan.fs)
+    return ff, {"path": str(path), "mass": drive.mass, "force_per_volt": drive.force_per_volt,
+                "damping": drive.damping, "coulomb": drive.coulomb}
 
 
 def _execute_test(plan, args):

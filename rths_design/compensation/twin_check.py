@@ -88,9 +88,9 @@ def record_run(config, table_cmd, cart_cmd=None, *, seed=0, variation=0.0, table
         Runtime compensators applied to the commands sample by sample.
     cart_drive : rths_design.sysid.cart.CartDriveModel, optional
         Identified cart drive: the cart's position loop then gets the
-        model-based feed-forward ``(m a + beta v + F_c tanh(v / v_s)) / alpha``
-        of the written reference's velocity and acceleration (backward
-        differences), so the PD loop only corrects what the model misses.
+        model-based feed-forward of the written reference
+        (:class:`rths_runtime.rths.CartFeedForward`), so the PD loop only
+        corrects what the model misses.
     floor_inertia : bool
         With ``cart_drive``: add the measured floor acceleration to ``a``
         (the cart rides on a floor that its own reaction moves).
@@ -112,7 +112,12 @@ def record_run(config, table_cmd, cart_cmd=None, *, seed=0, variation=0.0, table
     keys = ["table_pos", "table_acc", "floor1_acc", "floor2_acc", "cart1_pos", "cart2_pos",
             "true_table_acc", "true_floor1_acc", "true_floor2_acc", "written_table", "written_cart", "cart_volts"]
     out = {k: np.zeros(n) for k in keys}
-    prev = [0.0, 0.0]  # the written cart reference one and two samples back
+    ff_cart = None
+    if cart_drive is not None:
+        from rths_runtime.rths import CartFeedForward
+
+        ff_cart = CartFeedForward(cart_drive.mass, cart_drive.force_per_volt, cart_drive.damping,
+                                  cart_drive.coulomb, FS)
     try:
         rig.start()
         for k in range(n):
@@ -128,14 +133,7 @@ def record_run(config, table_cmd, cart_cmd=None, *, seed=0, variation=0.0, table
             out["written_table"][k] = ref
             out["written_cart"][k] = cref
             if cart == 1:
-                ff = 0.0
-                if cart_drive is not None:
-                    v_ref = (cref - prev[0]) * FS
-                    a_ref = (cref - 2.0 * prev[0] + prev[1]) * FS * FS
-                    if floor_inertia:
-                        a_ref += s.floor1_acc
-                    ff = float(cart_drive.feedforward(a_ref, v_ref))
-                prev[1], prev[0] = prev[0], cref
+                ff = 0.0 if ff_cart is None else ff_cart.step(cref, s.floor1_acc if floor_inertia else 0.0)
                 rig.write(ref, cart1_ref=cref, cart1_ff=ff)
                 out["cart_volts"][k] = rig.cart_volts[1]
             else:
@@ -150,11 +148,6 @@ def record_run(config, table_cmd, cart_cmd=None, *, seed=0, variation=0.0, table
     return out
 
 
-#: Floor accelerometer delay assumed by the cart drive fit when floor1_acc was not fitted in the same check
-#: (the twin's 50 Hz, zeta 0.7 low-pass: 2 zeta / w_n).
-NOMINAL_SENSOR_DELAY = 2 * 0.7 / (2 * np.pi * 50.0)
-
-
 def _identify_drive(seed, variation, sensor_delay=None, duration=30.0):
     """Cart drive model from a multisine run under the PD loop (``CartDriveFit``), and its report.
 
@@ -163,10 +156,10 @@ def _identify_drive(seed, variation, sensor_delay=None, duration=30.0):
     the mass is the cart's with two weights, the latency the card's 1.5
     samples.
     """
-    from rths_design.sysid.cart import CartDriveFit, cart_drive_test_signal
+    from rths_design.sysid.cart import FLOOR_ACCEL_DELAY, CartDriveFit, cart_drive_test_signal
     from rths_runtime import rig as rig_mod
 
-    delay = NOMINAL_SENSOR_DELAY if sensor_delay is None else float(sensor_delay)
+    delay = FLOOR_ACCEL_DELAY if sensor_delay is None else float(sensor_delay)
     cmd = cart_drive_test_signal(duration=duration, seed=seed).displacement
     run = record_run("bottom", np.zeros(cmd.size), cmd, seed=seed, variation=variation)
     fit = CartDriveFit(mass=rig_mod.CART_DESIGN_MASS, latency=1.5 / FS, floor_acc_delay=delay).fit(

@@ -27,6 +27,8 @@ central differences.  Samples slower than
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -39,9 +41,13 @@ from rths_design.limits import CART_LIMITS
 from rths_design.sysid.frf import _as_signal, _check_fs, _read_json, _write_json
 from rths_design.sysid.multisine import multisine
 
-__all__ = ["CartDriveModel", "CartDriveFit", "cart_drive_test_signal"]
+__all__ = ["CartDriveModel", "CartDriveFit", "cart_drive_test_signal", "FLOOR_ACCEL_DELAY"]
 
 _SCHEMA = "rths.cart_drive/1"
+
+
+#: Floor accelerometer delay assumed when none is identified: a 50 Hz, zeta 0.7 low-pass, ``2 zeta / w_n`` (s).
+FLOOR_ACCEL_DELAY = 2 * 0.7 / (2 * math.pi * 50.0)
 
 
 @dataclass
@@ -153,6 +159,16 @@ class CartDriveModel:
         d, source = _read_json(text_or_path, "cart drive model")
         if d.pop("schema", None) != _SCHEMA:
             raise InputError(f"{source}: not an rths cart drive model (expected schema '{_SCHEMA}')")
+        names = [f.name for f in dataclasses.fields(cls)]
+        unknown = sorted(set(d) - set(names))
+        missing = [n for n in names[:5] if n not in d]
+        if unknown or missing:
+            raise InputError(f"{source}: cart drive model has unknown fields {unknown} or lacks {missing}")
+        for name, v in d.items():
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise InputError(f"{source}: {name} must be a finite number, got {v!r}")
+        if not (d["mass"] > 0 and d["force_per_volt"] > 0) or min(d["back_emf"], d["viscous"], d["coulomb"]) < 0:
+            raise InputError(f"{source}: need mass and force_per_volt > 0 and back_emf, viscous, coulomb >= 0")
         return cls(**d)
 
 

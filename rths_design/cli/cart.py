@@ -1,0 +1,90 @@
+"""``rths cart``: identify a cart's drive (force per volt, damping, Coulomb friction) from a playback record.
+
+``rths cart RECORD [--cart N] [--mass KG] [--latency S] [--sensor-delay S] -o CART.json [--json]``
+
+RECORD is a run of ``rths excite cart-drive`` on a free cart (``rths run --rig
+twin:bottom --excitation drive.npz``): its written motor voltage (``aoN``
+times the amplifier gain), the cart's encoder ``cartN_pos`` and, when the floor
+moves, the floor accelerometer ``floorN_acc`` give
+:class:`rths_design.sysid.cart.CartDriveFit`'s least-squares model.  The model
+feeds the cart loop forward in ``rths run --cart`` and in Realization 2
+(``rths bundle --cart``).
+"""
+
+from __future__ import annotations
+
+from rths_design.cli import emit
+
+__all__ = ["register"]
+
+
+def register(subparsers):
+    """Add ``cart`` to the ``rths`` parser.
+
+    Parameters
+    ----------
+    subparsers : argparse._SubParsersAction
+        The ``rths`` parser's subcommand collection.
+    """
+    p = subparsers.add_parser("cart", help="identify a cart's drive from a cart-drive playback record",
+                              description=__doc__.splitlines()[0])
+    p.add_argument("record", metavar="RECORD", help="run record of a cart-drive excitation")
+    p.add_argument("--cart", type=int, default=1, choices=[1, 2], help="which cart (default 1)")
+    p.add_argument("--mass", type=float, default=None, metavar="KG",
+                   help="moving mass, kg (default the cart with two weights, 0.65)")
+    p.add_argument("--latency", type=float, default=None, metavar="S",
+                   help="written voltage to force, s (default 1.5 samples: the card's latch and hold)")
+    p.add_argument("--sensor-delay", type=float, default=None, metavar="S",
+                   help="floor accelerometer delay, s (default 4.46 ms, a 50 Hz zeta 0.7 sensor)")
+    p.add_argument("-o", "--output", required=True, metavar="CART.json", help="drive model to write")
+    p.add_argument("--json", action="store_true", help="print the model and report as JSON")
+    p.set_defaults(func=run)
+
+
+def run(args):
+    """Execute ``rths cart``.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Parsed options (see ``rths cart --help``).
+
+    Returns
+    -------
+    int
+        Exit code 0 (errors raise and become exit code 2 in the dispatcher).
+    """
+    from rths_design.errors import InputError
+    from rths_design.io import load_record
+    from rths_design.sysid.cart import FLOOR_ACCEL_DELAY, CartDriveFit
+    from rths_runtime import rig
+
+    record = load_record(args.record)
+    c = args.cart
+    ao = f"ao{c}"
+    for name in (ao, f"cart{c}_pos"):
+        if name not in record.channels:
+            raise InputError(f"{args.record}: lacks {name!r}; give a run record with cart {c} free "
+                             f"(rths run --rig twin:bottom --excitation DRIVE)")
+    volts = record.channel(ao) * rig.CART_AMP_GAIN
+    floor = record.channels.get(f"floor{c}_acc")
+    mass = rig.CART_DESIGN_MASS if args.mass is None else args.mass
+    latency = 1.5 / record.fs if args.latency is None else args.latency
+    delay = FLOOR_ACCEL_DELAY if args.sensor_delay is None else args.sensor_delay
+    for name, v in (("--mass", mass), ("--latency", latency), ("--sensor-delay", delay)):
+        if not (v == v and abs(v) != float("inf")) or v < 0 or (name == "--mass" and v == 0):
+            raise InputError(f"{name} must be a finite number {'> 0' if name == '--mass' else '>= 0'}, got {v!r}")
+    fit = CartDriveFit(mass=mass, latency=latency, floor_acc_delay=delay).fit(
+        volts, record.channel(f"cart{c}_pos"), record.fs, floor_acc=floor)
+    m = fit.model_
+    m.to_json(args.output)
+    summary = {"output": str(args.output), "model": {"mass": m.mass, "force_per_volt": m.force_per_volt,
+                                                      "back_emf": m.back_emf, "viscous": m.viscous,
+                                                      "coulomb": m.coulomb, "bias": m.bias, "damping": m.damping},
+               "report": fit.report_, "floor_acc_used": floor is not None}
+    text = (f"wrote {args.output}: force per volt {m.force_per_volt:.4g} N/V, damping {m.damping:.4g} N s/m "
+            f"(back-EMF {m.back_emf:.4g}), Coulomb {m.coulomb:.3g} N, bias {m.bias:.3g} N; r^2 "
+            f"{fit.report_['r2']:.4f} over {fit.report_['n_samples']} moving samples"
+            + ("" if floor is not None else "; no floor accelerometer: the floor taken as fixed"))
+    emit(args, summary, text)
+    return 0
