@@ -595,37 +595,6 @@ def _meets(res):
                 and abs(res["delay_ms"]) < TOLERANCE["delay_ms"])
 
 
-def _plot_compensation(results, path):
-    plt = _plt()
-    from rths_design.compensation.twin_check import MEASURE_BAND
-
-    n = len(results)
-    fig, axes = plt.subplots(2, n, figsize=(3.0 * n, 5.2), sharex=True, squeeze=False)
-    for j, (ch, r) in enumerate(results.items()):
-        f = np.asarray(r["f"])
-        keep = (f > 0.2) & (f <= 1.05 * MEASURE_BAND[1])  # no excitation above the band
-        for key, label in (("H_uncomp", "uncompensated"), ("H_comp", "compensated")):
-            H = np.asarray(r[key])[keep]
-            axes[0, j].plot(f[keep], 20 * np.log10(np.abs(H)), lw=1, label=label)
-            axes[1, j].plot(f[keep], np.degrees(np.angle(H)), lw=1, label=label)
-        for ax, tol in ((axes[0, j], TOLERANCE["gain_db"]), (axes[1, j], TOLERANCE["phase_deg"])):
-            ax.axhline(tol, ls="--", c="0.5", lw=0.8)
-            ax.axhline(-tol, ls="--", c="0.5", lw=0.8)
-            ax.axvspan(*MEASURE_BAND, color="0.94", zorder=0)
-            ax.grid(True, alpha=0.3)
-        axes[0, j].set_title(ch)
-        axes[0, j].set_ylim(-6, 6)
-        axes[1, j].set_ylim(-60, 20)
-        axes[1, j].set_xlabel("frequency (Hz)")
-    axes[0, 0].set_ylabel("gain (dB)")
-    axes[1, 0].set_ylabel("phase (deg)")
-    axes[0, 0].legend(fontsize=7)
-    fig.suptitle("Measured on the twin: uncompensated and compensated paths (tolerance dashed)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-
-
 def step_compensation(ctx):
     """Step 4: identify and compensate table, accelerometers and cart 1; bundles under ``out/bundles``.
 
@@ -693,7 +662,9 @@ def step_compensation(ctx):
                                 "fit warnings"],
                     "rows": rows}],
     }
-    _plot_compensation(res, ctx.out / "compensation.png")
+    from rths_design.compensation.twin_check import plot_results
+
+    plot_results(res, ctx.out / "compensation.png")
     return section, {"compensation": "compensation.png"}
 
 

@@ -37,7 +37,7 @@ from rths_design.compensation.inverse import design_inverse
 from rths_design.compensation.verify import estimate_frf, residuals
 from rths_design.errors import InputError
 
-__all__ = ["CHANNELS", "record_run", "check_twin", "main"]
+__all__ = ["CHANNELS", "record_run", "check_twin", "plot_results", "main"]
 
 FS = 1000.0
 BAND = (0.0, 10.0)
@@ -358,41 +358,65 @@ def main(argv=None):
             {ch: {k: v for k, v in r.items() if k not in ("f", "H_uncomp", "H_comp", "id")} for ch, r in res.items()},
             indent=1))
     if args.plot:
-        _plot(res, args.plot)
+        plot_results(res, args.plot)
     return 0 if ok else 1
 
 
-def _plot(res, png):
+def plot_results(res, png, title="Measured on the twin: uncompensated and compensated paths (tolerance dashed)"):
+    """One figure of :func:`check_twin`'s results: per channel, the measured paths and both designs.
+
+    Per channel (columns), gain and phase (rows) over the measured band: the
+    uncompensated and the compensated path as measured in the verification
+    run, and, on the identification run's measured FRF, the analytic inverse
+    and the convex design under the same bound (issue: "both shown in one
+    figure"); the tolerance (+/-0.5 dB, +/-3 deg) dashed.
+
+    Parameters
+    ----------
+    res : dict
+        :func:`check_twin`'s return value.
+    png : str or Path
+        Figure file.
+    title : str
+        Figure title.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(2, len(res), figsize=(3.2 * len(res), 5), sharex=True, squeeze=False)
+    fig, axes = plt.subplots(2, len(res), figsize=(3.2 * len(res), 5.4), sharex=True, squeeze=False)
     for j, (ch, r) in enumerate(res.items()):
-        keep = (r["f"] > 0.2) & (r["f"] <= 1.05 * MEASURE_BAND[1])  # no excitation above the band
-        f = r["f"][keep]
-        curves = [(r["H_uncomp"][keep], "uncompensated"), (r["H_comp"][keep], "convex, measured run")]
+        f = np.asarray(r["f"])
+        keep = (f > 0.2) & (f <= 1.05 * MEASURE_BAND[1])  # no excitation above the band
         ident = r["id"]
-        k_id = (ident["f"] > 0.2) & (ident["f"] <= 1.05 * MEASURE_BAND[1])
+        f_id = np.asarray(ident["f"])
+        k_id = (f_id > 0.2) & (f_id <= 1.05 * MEASURE_BAND[1])
+        curves = [(f[keep], np.asarray(r["H_uncomp"])[keep], "uncompensated", "-"),
+                  (f[keep], np.asarray(r["H_comp"])[keep], "compensated (convex), measured", "-")]
         if "C_inverse" in ident:
-            curves.append((ident["C_inverse"].frf(ident["f"][k_id]) * ident["H_id"][k_id], "inverse on id FRF"))
-        curves.append((ident["C_convex"].frf(ident["f"][k_id]) * ident["H_id"][k_id], "convex on id FRF"))
-        for H, label in curves:
-            f = r["f"][keep] if H.size == keep.sum() else ident["f"][k_id]
-            axes[0, j].plot(f, 20 * np.log10(np.abs(H)), label=label)
-            axes[1, j].plot(f, np.degrees(np.angle(H)), label=label)
-        axes[0, j].set_title(ch)
+            curves.append((f_id[k_id], ident["C_inverse"].frf(f_id[k_id]) * ident["H_id"][k_id],
+                           "inverse on the id FRF", ":"))
+        curves.append((f_id[k_id], ident["C_convex"].frf(f_id[k_id]) * ident["H_id"][k_id],
+                       "convex on the id FRF", "--"))
+        for x, H, label, ls in curves:
+            axes[0, j].plot(x, 20 * np.log10(np.abs(H)), ls=ls, lw=1, label=label)
+            axes[1, j].plot(x, np.degrees(np.angle(H)), ls=ls, lw=1, label=label)
         for ax, tol in ((axes[0, j], 0.5), (axes[1, j], 3.0)):
             ax.axhline(tol, ls="--", c="0.5", lw=0.8)
             ax.axhline(-tol, ls="--", c="0.5", lw=0.8)
-            ax.axvspan(*MEASURE_BAND, color="0.93", zorder=0)
-        axes[1, j].set_xlabel("Hz")
+            ax.axvspan(*MEASURE_BAND, color="0.94", zorder=0)
+            ax.grid(True, alpha=0.3)
+        axes[0, j].set_title(ch)
+        axes[0, j].set_ylim(-6, 6)
+        axes[1, j].set_ylim(-60, 20)
+        axes[1, j].set_xlabel("frequency (Hz)")
     axes[0, 0].set_ylabel("gain (dB)")
     axes[1, 0].set_ylabel("phase (deg)")
-    axes[0, 0].legend(fontsize=7)
+    axes[0, 0].legend(fontsize=6)
+    fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    fig.savefig(png, dpi=100)
+    fig.savefig(png, dpi=90)
     plt.close(fig)
 
 
