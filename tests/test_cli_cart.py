@@ -107,3 +107,17 @@ def test_cart_bad_input_is_one_line_and_nothing_moves(drive, tmp_path, capsys):
     # a cart excitation beyond the cart's stroke
     _fails_cleanly(capsys, ["excite", "blwn", "--duration", "20", "--channel", "cart1_cmd", "--rms", "3.0", "-o",
                             str(tmp_path / "big.npz")], "cart")
+
+
+def test_a_run_record_replays_its_table_command_only(drive, tmp_path, capsys):
+    # an earlier run's record carries cart1_cmd (what its loop commanded): replayed on the full structure,
+    # only its table command plays (the reference test of a Realization 2 run)
+    assert main(["excite", "blwn", "--duration", "5", "-o", str(tmp_path / "t.npz")]) == 0
+    assert main(["run", "--rig", "twin:bottom", "--excitation", str(tmp_path / "t.npz"), "-o",
+                 str(tmp_path / "b.rec")]) == 0
+    capsys.readouterr()
+    _ok(capsys, ["run", "--rig", "twin:full", "--excitation", str(tmp_path / "b.rec"), "-o", str(tmp_path / "f.rec")])
+    f = load_record(tmp_path / "f.rec")
+    if "cart1_cmd" in f.channels:  # the full structure's locked carts are recorded, and stay at 0
+        assert not f.channel("cart1_cmd").any()
+    assert abs(f.channel("table_cmd") - load_record(tmp_path / "b.rec").channel("table_cmd")).max() == 0.0

@@ -4,8 +4,8 @@
 [--compensator COMP.json ...] [--cart CART.json]``
 plays the ``table_cmd`` channel of FILE (any format :func:`rths_design.io.load_record`
 reads) open loop at FILE's sample rate, and a ``cart1_cmd`` or ``cart2_cmd``
-channel on that free cart (the table then holds still unless FILE has both),
-recording every channel to RECORD (the runtime's crash-safe format, readable
+channel on that free cart (the table then holds still unless FILE has both;
+a record of an earlier run replays its ``table_cmd`` only), recording every channel to RECORD (the runtime's crash-safe format, readable
 by ``load_record``).  ``--compensator`` filters a command through a filter
 bundle (its filter named ``table``/``table_pos``, or ``cartN``/``cartN_pos``,
 or its only filter for the command being played); ``--cart`` adds the
@@ -118,7 +118,10 @@ def _from_excitation(args):
     from rths_design.limits import CART_LIMITS
 
     record = load_record(args.excitation)
-    carts = [c for c in (1, 2) if f"cart{c}_cmd" in record.channels]
+    # a record of an earlier run (it has the encoder, table_pos) replays its table command only: its
+    # cartN_cmd is what that run's loop commanded (an R2 cart reference, or zeros), not an excitation
+    replay = "table_pos" in record.channels
+    carts = [] if replay else [c for c in (1, 2) if f"cart{c}_cmd" in record.channels]
     if len(carts) > 1:
         raise InputError(f"{args.excitation}: has both cart1_cmd and cart2_cmd; one cart per run")
     if "table_cmd" not in record.channels and not carts:
