@@ -76,6 +76,8 @@ MASS_BAND = (0.1, 5.0)
 MASS_NOISE_GAIN_DB = 20.0
 #: Above this frequency (Hz) the mass path counts as high frequency (twice :data:`MASS_BAND`'s upper edge).
 MASS_HF_START = 10.0
+#: The automatic mass-path compensator's loop-gain bound also holds for an accelerometer this much faster.
+MASS_SENSOR_SPREAD = 0.1
 
 
 def discretize_model(A, B, fs, method="zoh"):
@@ -302,7 +304,8 @@ def sensor_model(delay, zeta=0.7):
 
 
 def mass_path_compensator(sensor_delay, actuator_delay, fs, max_path_gain, *, sensor_zeta=0.7, band=MASS_BAND,
-                          hf_start=MASS_HF_START, noise_gain_db=MASS_NOISE_GAIN_DB, pole_hz=100.0, n_poles=3):
+                          hf_start=MASS_HF_START, noise_gain_db=MASS_NOISE_GAIN_DB, pole_hz=100.0, n_poles=3,
+                          sensor_spread=MASS_SENSOR_SPREAD):
     """Convex-optimal mass-path compensator ``K_m`` for Realization 2 (``mass=auto``).
 
     The mass path feeds the measured floor acceleration back as the cart's
@@ -320,9 +323,10 @@ def mass_path_compensator(sensor_delay, actuator_delay, fs, max_path_gain, *, se
     ``(m_AMD + dm) omega phi`` on the floor and a gain error as a mass, so the
     band error matters more than for an open-loop compensator.  Against the
     first-order lead (:func:`mass_path_lead`) with the same loop gain bound the
-    error at 3.58 Hz drops from 5.6 % / -1.6 deg to 1.1 % / -0.7 deg (the
-    lead's gain rises through the band), because the sensor's roll-off
-    above 50 Hz leaves room for ``K_m`` to rise there instead.
+    error at 3.58 Hz drops from 5.6 % / -1.6 deg to 1.1 % / -1.0 deg (the
+    lead's gain rises through the band; -0.7 deg without ``sensor_spread``),
+    because the sensor's roll-off above 50 Hz leaves room for ``K_m`` to rise
+    there instead.
 
     Parameters
     ----------
@@ -344,6 +348,12 @@ def mass_path_compensator(sensor_delay, actuator_delay, fs, max_path_gain, *, se
         The fixed poles' frequency, Hz.
     n_poles : int
         Number of fixed poles (the numerator has ``n_poles + 2`` taps).
+    sensor_spread : float
+        The path bound also holds for a sensor up to this fraction faster
+        than the model (``|K_m|`` rises where the sensor rolls off, so a
+        faster sensor than modelled raises the loop gain: with 0 a sensor
+        10 % faster already takes the loop gain from 0.93 to 1.10, neutral
+        and unstable at any delay).  A slower sensor only lowers it.
 
     Returns
     -------
@@ -356,10 +366,14 @@ def mass_path_compensator(sensor_delay, actuator_delay, fs, max_path_gain, *, se
 
     if not max_path_gain > 1:
         raise InputError(f"mass_path_compensator: max_path_gain must be > 1, got {max_path_gain!r}")
+    if not (math.isfinite(sensor_spread) and 0 <= sensor_spread < 1):
+        raise InputError(f"mass_path_compensator: sensor_spread must be in [0, 1), got {sensor_spread!r}")
+    fast = sensor_model(sensor_delay / (1.0 + sensor_spread), sensor_zeta)
     D = design_convex_discrete(sensor_model(sensor_delay, sensor_zeta), float(actuator_delay), band, fs,
                                poles=laguerre_poles(pole_hz, n_poles), n_taps=n_poles + 2,
                                max_hf_gain_db=noise_gain_db, hf_start=hf_start,
-                               path_gain_db=20 * math.log10(max_path_gain), path_start=hf_start)
+                               path_gain_db=20 * math.log10(max_path_gain), path_start=hf_start,
+                               path_plants=[(fast, float(actuator_delay))])
     return [list(map(float, row)) for row in np.asarray(D.sos)], D.info
 
 
@@ -574,7 +588,7 @@ def _load_compensators(compensators, realization, fs):
 def build_test_bundle(realization, building, split, fs=_rig.DEFAULT_RATE, *, delays=None, compensators=None,
                       method="zoh", rig_floor_mass=None, cart_mass=None, cart=None, washout_hz=DEFAULT_WASHOUT_HZ,
                       drift_hz=DEFAULT_DRIFT_HZ, mass_lead_gain=1.3, mass_loop_gain=MASS_LOOP_GAIN,
-                      sensor_zeta=0.7, cart_velocity="command", limits=None,
+                      mass_sensor_spread=MASS_SENSOR_SPREAD, sensor_zeta=0.7, cart_velocity="command", limits=None,
                       detector=None, provenance=None):
     """Whole-test bundle document for Realization 1 or 2 from design objects.
 
@@ -622,6 +636,9 @@ def build_test_bundle(realization, building, split, fs=_rig.DEFAULT_RATE, *, del
     mass_loop_gain : float
         High-frequency loop gain ``(m_AMD + dm) / p |K_m H_s|`` of the
         ``mass=auto`` design (below :data:`MAX_NEUTRAL_GAIN`).
+    mass_sensor_spread : float
+        ``mass=auto``: the loop-gain bound also holds for an accelerometer
+        this fraction faster than its model (:func:`mass_path_compensator`).
     sensor_zeta : float
         R2: damping of the floor accelerometer model (:func:`sensor_model`)
         used by ``mass=auto`` and by the high-frequency loop-gain check.
@@ -707,11 +724,11 @@ def build_test_bundle(realization, building, split, fs=_rig.DEFAULT_RATE, *, del
         if not 0 < mass_loop_gain < MAX_NEUTRAL_GAIN:
             raise InputError(f"mass_loop_gain must be in (0, {MAX_NEUTRAL_GAIN}), got {mass_loop_gain!r}")
         sos, info = mass_path_compensator(d["sensor"], d["actuator"], fs, mass_loop_gain * p / (m_amd + dm),
-                                          sensor_zeta=sensor_zeta)
+                                          sensor_zeta=sensor_zeta, sensor_spread=mass_sensor_spread)
         entries["mass"] = dict(io, sos=sos, provenance={
             "design": "convex-optimal (mass_path_compensator): worst-case |K_m H_s exp(-s tau_a) - 1| over the band",
             "band_hz": list(MASS_BAND), "sensor_delay": d["sensor"], "sensor_zeta": sensor_zeta,
-            "actuator_delay": d["actuator"], "loop_gain": mass_loop_gain,
+            "actuator_delay": d["actuator"], "loop_gain": mass_loop_gain, "sensor_spread": mass_sensor_spread,
             "worst_error": info["residuals"]["worst_error"], "noise_gain_db": info["hf_gain_db"]})
     if "mass" not in entries:
         raise InputError("Realization 2 needs a compensator for role 'mass' (the mass-correction path): give "

@@ -203,7 +203,7 @@ def test_twin_onset_within_10_percent_of_the_drive_model_margin(setup, tmp_path)
 @pytest.mark.slow
 def test_twin_onset_by_bisection_within_10_percent(setup, tmp_path):
     # Bisection on the injected delay in 0.1 ms steps (a tenth of a sample) between 0.8 and 1.2 times the
-    # prediction; measured with the convex mass-path compensator: onset 7.35 ms against 7.79 ms predicted (-5.6 %;
+    # prediction; measured with the convex mass-path compensator: onset 7.53 ms against 8.00 ms predicted (-5.9 %;
     # with the former first-order lead 7.40 ms against 8.14 ms, -9.1 %).
     headroom = drive_loop(setup).headroom()
     lo, hi = 0.8 * headroom, 1.2 * headroom
@@ -311,7 +311,7 @@ def run_pair(bundle, xg, tmp_path, seed=0):
 
 
 def test_blwn_accuracy_against_the_full_twin(accurate, tmp_path):
-    # measured: NRMSE floor 1 7.3 %, floor 2 5.3 % (with the former first-order mass-path lead 10.0 % and 7.3 %,
+    # measured: NRMSE floor 1 7.8 %, floor 2 5.7 % (with the former first-order mass-path lead 10.0 % and 7.3 %,
     # with the 0.2 Hz washout before it 22 % and 20 %)
     xg = blwn(50, fs=FS, seed=3, rms_acc=0.05)
     full, a1, a2 = run_pair(accurate, xg, tmp_path)
@@ -330,7 +330,7 @@ def test_blwn_accuracy_against_the_full_twin(accurate, tmp_path):
 @pytest.mark.shared
 @pytest.mark.parametrize("name", EARTHQUAKES)
 def test_earthquakes_nrmse(accurate, ground_motions_dir, name, tmp_path):
-    # measured (floor 1, floor 2): Kobe 7.1 %, 5.0 %; Northridge 7.8 %, 5.7 %; Cape Mendocino 7.2 %, 5.5 %
+    # measured (floor 1, floor 2): Kobe 7.6 %, 5.5 %; Northridge 8.2 %, 6.1 %; Cape Mendocino 7.8 %, 6.0 %
     # (with the first-order mass-path lead 8.2/6.0, 9.3/6.8 and 13.4/10.0 %; with the 0.2 Hz washout 20-22 %)
     from rths_design.io.ground_motion import load_ground_motion, motion_to_table_command
 

@@ -204,12 +204,18 @@ def test_mass_path_compensator_beats_the_lead_under_the_same_loop_gain_bound():
     err = np.abs(_path(sos, band, sensor, tau_a) - 1)
     assert err.max() == pytest.approx(info["residuals"]["worst_error"], rel=0.05)
     assert np.abs(_path(sos, hf, sensor, tau_a)).max() <= bound * (1 + 1e-4)
+    # robust: the bound holds for an accelerometer MASS_SENSOR_SPREAD faster than modelled (a faster sensor
+    # rolls off later, under the compensator's rising gain)
+    from rths_design.export import MASS_SENSOR_SPREAD
+
+    fast = sensor_model(sensor_delay / (1 + MASS_SENSOR_SPREAD))
+    assert np.abs(_path(sos, hf, fast, tau_a)).max() <= bound * (1 + 1e-4)
     assert np.abs(_path(sos, np.array([1e-4]), sensor, tau_a))[0] == pytest.approx(1.0, abs=1e-6)
     # the first-order lead at the same high-frequency gain (|K H_s| <= |K| <= 1.3): 3 to 10 times the error
     lead = mass_path_lead(sensor_delay + tau_a, FS, bound)
     err_lead = np.abs(_path(lead, band, sensor, tau_a) - 1)
     assert err_lead.max() > 3 * err.max()
-    assert err.max() < 0.035
+    assert err.max() < 0.04  # measured 0.035 (0.029 without the sensor spread)
 
 
 def _delayed_r1(b, ag, lag, sub=20):

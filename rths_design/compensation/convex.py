@@ -310,7 +310,8 @@ def design_convex(G, tau, band, *, poles="inverse", fs=None, max_hf_gain_db=DEFA
 
 def design_convex_discrete(G, tau, band, fs, *, poles=None, n_taps=None, max_hf_gain_db=DEFAULT_MAX_HF_GAIN_DB,
                            hf_start=None, target_delay=0.0, objective="worst", weight=None, dc_gain=True,
-                           frf=None, n_band=200, n_hf=300, path_gain_db=None, path_start=None, solver=None):
+                           frf=None, n_band=200, n_hf=300, path_gain_db=None, path_start=None, path_plants=None,
+                           solver=None):
     """Convex optimal discrete compensator ``C(z) = sum_k b_k z^-k / A(z)`` with ``A`` fixed.
 
     Parameters
@@ -356,6 +357,10 @@ def design_convex_discrete(G, tau, band, fs, *, poles=None, n_taps=None, max_hf_
         ``max_hf_gain_db`` keeps the noise gain of ``C`` itself bounded.
     path_start : float, optional
         Start of the path-bounded region, Hz (default ``hf_start``).
+    path_plants : list, optional
+        Plants the path bound must hold for, each a continuous LTI or a
+        ``(G, tau)`` pair (default the design plant alone): a family around
+        the model makes the bound robust to its error.
     solver : str, optional
         cvxpy solver name (default CLARABEL).
 
@@ -405,9 +410,10 @@ def design_convex_discrete(G, tau, band, fs, *, poles=None, n_taps=None, max_hf_
             raise InputError(f"path_start {path_start:g} Hz must be in (0, Nyquist {0.5 * fs:g} Hz)")
         g_path = 10 ** (path_gain_db / 20)
         f_path = hf_grid(path_start, 0.5 * fs, n_hf)
-        P_path = plant.frf(f_path)
-        rows = [basis(f_path) * P_path[:, None] / g_path] + ([M_hf / bound] if bound is not None else [])
-        M_hf = np.vstack(rows)
+        family = [plant] if path_plants is None else [
+            as_plant(*q) if isinstance(q, tuple) else as_plant(q, 0.0) for q in path_plants]
+        rows = [basis(f_path) * q.frf(f_path)[:, None] / g_path for q in family]
+        M_hf = np.vstack(rows + ([M_hf / bound] if bound is not None else []))
     dc_row = (np.ones(n_taps) / np.sum(a)) * plant.dc_gain if dc_gain else None
     scale = 1.0 / np.maximum(np.linalg.norm(np.vstack([M_band, M_hf]), axis=0), 1e-300)
     target = np.exp(-2j * np.pi * f_band * target_delay)
@@ -419,7 +425,7 @@ def design_convex_discrete(G, tau, band, fs, *, poles=None, n_taps=None, max_hf_
 
     def path_gain(D):
         f = hf_grid(path_start, 0.5 * fs, 2000)
-        h = np.abs(D.frf(f) * plant.frf(f))
+        h = np.max([np.abs(D.frf(f) * q.frf(f)) for q in family], axis=0)
         k = int(np.argmax(h))
         return float(h[k]), float(f[k])
 
