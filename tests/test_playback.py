@@ -183,3 +183,37 @@ def test_cart_playback_refuses_bad_input():
     with pytest.raises(PlaybackError, match="cart 2 is not free"):
         run_playback(rig, [0.0] * 10, cart_cmd=[0.0] * 10, cart=2)
     assert not rig.started  # nothing moved
+
+
+def test_quanser_cart_playback_with_the_drive_feedforward(monkeypatch):
+    # the double's cart is linear (force per volt b, damping c, no friction) on a rigid floor: with its exact
+    # parameters the feed-forward leaves the PD loop almost nothing to correct
+    from rths_runtime.rths import CartFeedForward
+
+    qd.install(monkeypatch)
+    errors = {}
+    t = np.arange(3000) / FS
+    cart = (0.01 * np.sin(2 * np.pi * 2.0 * t) * np.minimum(1.0, t / 0.5) ** 2).tolist()
+    for label in ("PD only", "with feed-forward"):
+        rig = open_rig("quanser:bottom", fs=FS, settle=0.1)
+        hil = qd.HIL.instances[-1]
+        hil.plant = plant = qd.Plant(payload=R.PAYLOAD_MASS["bottom"])
+        ff = CartFeedForward(plant.cart_mass, plant.cart_b, plant.cart_c, 0.0, FS) if label != "PD only" else None
+        pos = []
+        real_read = rig.read
+
+        def read():
+            s = real_read()
+            pos.append(s.cart1_pos)
+            return s
+
+        rig.read = read
+        summary = run_playback(rig, [0.0] * len(cart), cart_cmd=cart, cart_ff=ff)
+        rig.card.close()
+        assert not summary["tripped"], summary["reason"]
+        assert hil.counts["watchdog_reload"] == len(cart)
+        # position read at sample k answers the reference written one sample (latch) and a half (hold) before
+        errors[label] = max(abs(p - c) for p, c in zip(pos[2:], cart[:-2]))
+    # measured: 1.48 mm with the PD loop alone, 0.28 mm with the feed-forward (what is left is the 1.5-sample
+    # latency the feed-forward does not predict, 0.19 mm at 2 Hz and 10 mm, and the encoder's 22.7 um)
+    assert errors["with feed-forward"] < 0.3 * errors["PD only"], errors
