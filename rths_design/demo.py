@@ -64,7 +64,7 @@ import contextlib
 import json
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Callable
 
@@ -1235,8 +1235,7 @@ def _r2_bundle(ctx):
     sensor = float(delays_from_record(record)["sensor"])
     drive = ctx.results.get("cart_drive")
     if drive is not None:
-        cart = CartDriveModel(**{k: float(drive[k]) for k in ("mass", "force_per_volt", "back_emf", "viscous",
-                                                               "coulomb", "bias")})
+        cart = CartDriveModel(**{f.name: float(drive[f.name]) for f in fields(CartDriveModel)})
         source = "identified (compensation step, CartDriveFit)"
     else:
         cart = CartDriveModel.nominal(n_weights=2)

@@ -395,9 +395,7 @@ class Rig:
     (table current in A, cart voltages in V) until the card boundary.  Any
     interlock records an event, ramps the commands to zero over ``ramp_time``
     holding the present positions, disables the amplifier and raises
-    :class:`~rths_runtime.errors.InterlockTrip`.  ``cart_volts`` holds each
-    free cart's last commanded motor voltage (V, PD plus feed-forward, as
-    written), for drive identification.
+    :class:`~rths_runtime.errors.InterlockTrip`.
     """
 
     def __init__(self, card, config, fs=DEFAULT_RATE, limits=None, gains=None, recorder=None,
@@ -457,7 +455,6 @@ class Rig:
         self._ref_vel = 0.0
         self._cart_ref = {1: 0.0, 2: 0.0}
         self._cart_ff = {1: 0.0, 2: 0.0}
-        self.cart_volts = {1: 0.0, 2: 0.0}
         self._t_read = 0.0
         self._recorded = -1
         self._current = 0.0
@@ -787,8 +784,22 @@ class Rig:
         u = self.gains.cart_kp * (ref - pos) + self.gains.cart_kd * (ref_vel - vel) + ff
         if abs(u) > lim.cart_voltage:
             self._trip("cart_voltage", f"ao{_CART_AO[c]}", u, lim.cart_voltage, "V")
-        self.cart_volts[c] = u
         self._ao[j] = u / CART_AMP_GAIN
+
+    def cart_voltage(self, c):
+        """Cart ``c``'s motor voltage as last written, for drive identification.
+
+        Parameters
+        ----------
+        c : int
+            A free cart (1 or 2).
+
+        Returns
+        -------
+        float
+            V: PD plus feed-forward, at the amplifier's output (derived from the AO value, not stored).
+        """
+        return self._ao[self._ao_cart[c]] * CART_AMP_GAIN
 
     # --- trips and shutdown ------------------------------------------------------
     def _event(self, t, kind, message, **data):

@@ -56,7 +56,7 @@ def run(args):
     """
     from rths_design.errors import InputError
     from rths_design.io import load_record
-    from rths_design.sysid.cart import FLOOR_ACCEL_DELAY, CartDriveFit
+    from rths_design.sysid.cart import FLOOR_ACCEL_DELAY, identify_drive
     from rths_runtime import rig
 
     record = load_record(args.record)
@@ -66,7 +66,6 @@ def run(args):
         if name not in record.channels:
             raise InputError(f"{args.record}: lacks {name!r}; give a run record with cart {c} free "
                              f"(rths run --rig twin:bottom --excitation DRIVE)")
-    volts = record.channel(ao) * rig.CART_AMP_GAIN
     floor = record.channels.get(f"floor{c}_acc")
     mass = rig.CART_DESIGN_MASS if args.mass is None else args.mass
     latency = 1.5 / record.fs if args.latency is None else args.latency
@@ -74,17 +73,13 @@ def run(args):
     for name, v in (("--mass", mass), ("--latency", latency), ("--sensor-delay", delay)):
         if not (v == v and abs(v) != float("inf")) or v < 0 or (name == "--mass" and v == 0):
             raise InputError(f"{name} must be a finite number {'> 0' if name == '--mass' else '>= 0'}, got {v!r}")
-    fit = CartDriveFit(mass=mass, latency=latency, floor_acc_delay=delay).fit(
-        volts, record.channel(f"cart{c}_pos"), record.fs, floor_acc=floor)
-    m = fit.model_
+    m, report = identify_drive(record.channel(ao) * rig.CART_AMP_GAIN, record.channel(f"cart{c}_pos"), record.fs,
+                               floor, mass=mass, latency=latency, sensor_delay=delay)
     m.to_json(args.output)
-    summary = {"output": str(args.output), "model": {"mass": m.mass, "force_per_volt": m.force_per_volt,
-                                                      "back_emf": m.back_emf, "viscous": m.viscous,
-                                                      "coulomb": m.coulomb, "bias": m.bias, "damping": m.damping},
-               "report": fit.report_, "floor_acc_used": floor is not None}
+    summary = {"output": str(args.output), "model": report, "floor_acc_used": floor is not None}
     text = (f"wrote {args.output}: force per volt {m.force_per_volt:.4g} N/V, damping {m.damping:.4g} N s/m "
             f"(back-EMF {m.back_emf:.4g}), Coulomb {m.coulomb:.3g} N, bias {m.bias:.3g} N; r^2 "
-            f"{fit.report_['r2']:.4f} over {fit.report_['n_samples']} moving samples"
+            f"{report['r2']:.4f} over {report['n_samples']} moving samples"
             + ("" if floor is not None else "; no floor accelerometer: the floor taken as fixed"))
     emit(args, summary, text)
     return 0

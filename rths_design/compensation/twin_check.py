@@ -73,7 +73,7 @@ def _excitations(duration, seed, run):
 
 
 def record_run(config, table_cmd, cart_cmd=None, *, seed=0, variation=0.0, table_filter=None, cart_filter=None,
-               cart_drive=None, floor_inertia=True):
+               cart_drive=None):
     """Play commands on the twin and record calibrated and true signals.
 
     Parameters
@@ -91,9 +91,6 @@ def record_run(config, table_cmd, cart_cmd=None, *, seed=0, variation=0.0, table
         model-based feed-forward of the written reference
         (:class:`rths_runtime.rths.CartFeedForward`), so the PD loop only
         corrects what the model misses.
-    floor_inertia : bool
-        With ``cart_drive``: add the measured floor acceleration to ``a``
-        (the cart rides on a floor that its own reaction moves).
 
     Returns
     -------
@@ -133,9 +130,9 @@ def record_run(config, table_cmd, cart_cmd=None, *, seed=0, variation=0.0, table
             out["written_table"][k] = ref
             out["written_cart"][k] = cref
             if cart == 1:
-                ff = 0.0 if ff_cart is None else ff_cart.step(cref, s.floor1_acc if floor_inertia else 0.0)
+                ff = 0.0 if ff_cart is None else ff_cart.step(cref, s.floor1_acc)
                 rig.write(ref, cart1_ref=cref, cart1_ff=ff)
-                out["cart_volts"][k] = rig.cart_volts[1]
+                out["cart_volts"][k] = rig.cart_voltage(1)
             else:
                 rig.write(ref)
             # after the write (outside the timed read-to-write span); the state is still this sample's
@@ -156,18 +153,12 @@ def _identify_drive(seed, variation, sensor_delay=None, duration=30.0):
     the mass is the cart's with two weights, the latency the card's 1.5
     samples.
     """
-    from rths_design.sysid.cart import FLOOR_ACCEL_DELAY, CartDriveFit, cart_drive_test_signal
-    from rths_runtime import rig as rig_mod
+    from rths_design.sysid.cart import FLOOR_ACCEL_DELAY, cart_drive_test_signal, identify_drive
 
     delay = FLOOR_ACCEL_DELAY if sensor_delay is None else float(sensor_delay)
     cmd = cart_drive_test_signal(duration=duration, seed=seed).displacement
     run = record_run("bottom", np.zeros(cmd.size), cmd, seed=seed, variation=variation)
-    fit = CartDriveFit(mass=rig_mod.CART_DESIGN_MASS, latency=1.5 / FS, floor_acc_delay=delay).fit(
-        run["cart_volts"], run["cart1_pos"], FS, floor_acc=run["floor1_acc"])
-    m = fit.model_
-    return m, {"mass": m.mass, "force_per_volt": m.force_per_volt, "back_emf": m.back_emf, "viscous": m.viscous,
-               "coulomb": m.coulomb, "bias": m.bias, "damping": m.damping, "r2": fit.report_["r2"],
-               "floor_acc_delay_ms": 1e3 * delay}
+    return identify_drive(run["cart_volts"], run["cart1_pos"], FS, run["floor1_acc"], sensor_delay=delay)
 
 
 def _pair(channel, run, table_cmd, cart_cmd):

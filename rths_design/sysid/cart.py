@@ -41,7 +41,7 @@ from rths_design.limits import CART_LIMITS
 from rths_design.sysid.frf import _as_signal, _check_fs, _read_json, _write_json
 from rths_design.sysid.multisine import multisine
 
-__all__ = ["CartDriveModel", "CartDriveFit", "cart_drive_test_signal", "FLOOR_ACCEL_DELAY"]
+__all__ = ["CartDriveModel", "CartDriveFit", "cart_drive_test_signal", "identify_drive", "FLOOR_ACCEL_DELAY"]
 
 _SCHEMA = "rths.cart_drive/1"
 
@@ -326,3 +326,37 @@ def _delayed(x, d):
         return x
     n = np.arange(x.size, dtype=float)
     return np.interp(n - d, n, x)
+
+
+def identify_drive(volts, position, fs, floor_acc=None, *, mass=rig.CART_DESIGN_MASS, latency=None,
+                   sensor_delay=FLOOR_ACCEL_DELAY):
+    """Fit a cart drive from a playback under the rig's position loop, with the rig's conventions.
+
+    Parameters
+    ----------
+    volts, position : array_like
+        Written motor voltage (V) and the cart's encoder position relative to its floor (m).
+    fs : float
+        Sample rate, Hz.
+    floor_acc : array_like, optional
+        The floor accelerometer (m/s^2), when the floor moves.
+    mass : float
+        Moving mass, kg (default the cart with two weights).
+    latency : float, optional
+        Written voltage to force, s (default 1.5 samples: the card's latch and hold).
+    sensor_delay : float
+        Delay of the floor accelerometer, s.
+
+    Returns
+    -------
+    model : CartDriveModel
+    report : dict
+        The model's fields with ``damping``, the fit's ``r2``, ``n_samples`` and
+        the ``floor_acc_delay_ms`` used.
+    """
+    latency = 1.5 / fs if latency is None else latency
+    fit = CartDriveFit(mass=mass, latency=latency, floor_acc_delay=sensor_delay).fit(volts, position, fs,
+                                                                                    floor_acc=floor_acc)
+    m = fit.model_
+    return m, dict(asdict(m), damping=m.damping, r2=fit.report_["r2"], n_samples=fit.report_["n_samples"],
+                   floor_acc_delay_ms=1e3 * sensor_delay)
