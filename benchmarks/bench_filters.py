@@ -23,7 +23,7 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 import numpy as np  # noqa: E402
 from scipy import signal  # noqa: E402
 
-from rths_runtime.filters import SosFilter  # noqa: E402
+from rths_runtime.dsp import SosFilter  # noqa: E402
 
 TARGET_US = 20.0
 N = 50_000

@@ -17,7 +17,7 @@ import numpy as np
 from scipy import signal
 
 from rths_design.sysid.fit import RationalFit
-from rths_design.sysid.frf import FRF, estimate_frf
+from rths_design.sysid import FRF, estimate_frf
 
 
 def _best_time(fn, repeat=3):
@@ -158,7 +158,7 @@ def _play(config, fs, table_cmd=None, cart_cmd=None, seed=0, variation=0.0, path
     from rths_runtime.twin.card import TwinCard
 
     card = TwinCard(config=config, fs=fs, seed=seed, variation=variation)
-    lim = _rig.Limits(max_overruns=10 ** 9)  # unpaced twin: compute time is not a deadline
+    lim = _rig.TripLimits(max_overruns=10 ** 9)  # unpaced twin: compute time is not a deadline
     r = _rig.Rig(card, config, fs=fs, limits=lim, recorder=path)
     r.start()
     n = len(table_cmd if table_cmd is not None else cart_cmd)
@@ -175,7 +175,7 @@ def _play(config, fs, table_cmd=None, cart_cmd=None, seed=0, variation=0.0, path
 
 def bench_twin(tmpdir, duration=600.0):
     from rths_design.sysid.excitation import blwn
-    from rths_design.sysid.frf import frf_from_record
+    from rths_design.sysid.frf_estimation import frf_from_record
     from rths_design.sysid.modal import ModalFit
 
     fs = 1000.0
@@ -233,7 +233,7 @@ ORDERS = [(m, n) for n in range(1, 6) for m in range(n + 1)]
 def _open_loop_frf(rec, ref, u, y, nperseg=8192):
     """AO volts -> position with the loop's reference as instrument:
     ``(ref -> y) / (ref -> u)``, unbiased by the loop's fed-back noise."""
-    from rths_design.sysid.frf import FRF, frf_from_record
+    from rths_design.sysid import FRF, frf_from_record
 
     both = frf_from_record(rec, ref, [y, u], nperseg=nperseg, band=(0.2, 20.0))
     hy, hu = both.response
@@ -244,7 +244,7 @@ def _open_loop_frf(rec, ref, u, y, nperseg=8192):
 
 def _scan_rows(label, frf, truth):
     """Orders chosen by AIC and by BIC; the delay of each against the twin's."""
-    from rths_design.sysid.fit import scan_orders
+    from rths_design.sysid.orders import scan_orders
 
     rows = scan_orders(frf, ORDERS, delay="auto", n_starts=3)
     chosen = {}
@@ -261,7 +261,7 @@ def _bench_paths(tmpdir, fs, duration):
     """Actuator and sensor paths: order from the data, delay against ``path_delays()``."""
     from rths_design.limits import CART_LIMITS
     from rths_design.sysid.excitation import blwn
-    from rths_design.sysid.frf import frf_from_record
+    from rths_design.sysid.frf_estimation import frf_from_record
 
     print(f"\nTwin actuator and sensor paths over 0.2-20 Hz ({duration:.0f} s BLWN, 25 Hz cutoff), delay form; "
           f"order from the data ({len(ORDERS)} orders up to 5/5)")
@@ -269,7 +269,7 @@ def _bench_paths(tmpdir, fs, duration):
           f"{'err ms':>8}   target < 0.3 dB, < 2 deg, |err| < 0.5 ms")
     for config, acc in (("full", 0.5), ("table", 3.0)):
         # 3 m/s^2 (high-passed at 1.5 Hz to stay in the stroke) keeps the stage's inertial force well
-        # above its 5 N Coulomb friction; 0.5 m/s^2 is the DESIGN.md default excitation.
+        # above its 5 N Coulomb friction; 0.5 m/s^2 RMS is `rths excite blwn`'s default.
         extra = {"highpass": 1.5} if acc > 1 else {}
         cmd = blwn(duration, fs=fs, cutoff=25.0, rms_acc=acc, seed=1, **extra)
         rec, card = _play(config, fs, table_cmd=cmd, seed=1, path=f"{tmpdir}/table_{config}.rec")

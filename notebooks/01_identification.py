@@ -49,7 +49,7 @@ import numpy as np
 from rths_design.lab import play
 from rths_design.sysid.building import ShearBuildingFit
 from rths_design.sysid.excitation import blwn
-from rths_design.sysid.frf import estimate_frf
+from rths_design.sysid.frf_estimation import estimate_frf
 from rths_design.sysid.modal import ModalFit
 from rths_runtime.twin.card import TwinCard
 

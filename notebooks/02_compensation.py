@@ -51,7 +51,7 @@ from rths_design.compensation import (PoleZeroEditor, auto_place, design_convex,
 from rths_design.lab import play
 from rths_design.sysid.excitation import blwn
 from rths_design.sysid.fit import fit_frf
-from rths_design.sysid.frf import estimate_frf
+from rths_design.sysid.frf_estimation import estimate_frf
 from rths_runtime.bundle import load_bundle
 
 FS = 1000.0              # Hz

@@ -33,29 +33,30 @@
 # top story alone under the same ground motion.
 
 # %%
+import os
 import tempfile
 from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
 
-import rths_design
+from rths_design.bundles import build_test_bundle
 from rths_design.evaluation import evaluate_records, response_errors
-from rths_design.export import build_test_bundle, delays_from_record
 from rths_design.io import feasibility, kanai_tajimi, load_ground_motion, load_record, motion_to_table_command
 from rths_design.lab import play
 from rths_design.stability import twin_structure
 from rths_design.sysid.building import ShearBuilding
+from rths_design.sysid.delays import delays_from_record
 from rths_design.sysid.excitation import blwn
-from rths_runtime.realizations import (check_test_feasible, load_test_bundle, open_test_rig, run_test,
-                                       write_test_bundle)
+from rths_runtime.bundle import load_test_bundle, write_test_bundle
+from rths_runtime.loops import check_test_feasible, open_test_rig, run_test
 
 FS = 1000.0
 SEED = 0
 OUT = Path(tempfile.mkdtemp(prefix="rths_nb04_"))
-# Real records live beside the checkout (../shared), never inside it; without them a seeded
-# Kanai-Tajimi motion stands in, so the notebook runs anywhere.
-MOTIONS = Path(rths_design.__file__).resolve().parents[1] / ".." / "shared" / "data" / "ground_motions"
+# Real ground-motion records (PEER .AT2 files) come from the folder named by the environment variable
+# RTHS_MOTIONS; without it a seeded Kanai-Tajimi motion stands in, so the notebook runs anywhere.
+MOTIONS = Path(os.environ["RTHS_MOTIONS"]) if os.environ.get("RTHS_MOTIONS") else None
 RECORD_NAME = "ImperialValley1940_ElCentro_NS_180_PEER_IELC180.AT2"   # El Centro 1940, 40 s
 
 # %% [markdown]
@@ -109,12 +110,12 @@ print("delays:", {k: f"{1e3 * v:.3f} ms" for k, v in bundle.delays.items()})
 # margin.
 
 # %%
-if (MOTIONS / RECORD_NAME).is_file():
+if MOTIONS is not None and (MOTIONS / RECORD_NAME).is_file():
     motion = load_ground_motion(MOTIONS / RECORD_NAME)
     source = RECORD_NAME
 else:
     motion = kanai_tajimi(duration=30.0, seed=SEED)
-    source = "Kanai-Tajimi (seed 0): ../shared/data/ground_motions not found"
+    source = "Kanai-Tajimi (seed 0): no El Centro record in RTHS_MOTIONS"
 unit = motion_to_table_command(motion, fs=FS, scale=1.0, pad=3.0)
 ground_scale = feasibility(unit).max_scale
 trial = motion_to_table_command(motion, fs=FS, scale=0.25 * ground_scale, pad=3.0)

@@ -8,7 +8,9 @@ against a reference test (here: the fully physical test, or the full twin).
 
 Conventions
 -----------
-* ``nrmse(x, ref) = rms(x - ref) / rms(ref)`` (dimensionless; 0.05 is 5 %).
+* ``nrmse(x, ref) = rms(x - ref) / rms(ref)`` (dimensionless; 0.05 is 5 %),
+  on the signals as given; :func:`lowpassed_nrmse` is the same after the
+  zero-phase low-pass below (the one the response criteria use).
 * Before response errors are taken, both signals are low-passed at
   ``lowpass_hz`` (default 20 Hz, twice the 0-10 Hz compensation band) with a
   zero-phase 4th-order Butterworth filter (``scipy.signal.sosfiltfilt``), so
@@ -18,6 +20,8 @@ Conventions
   measured against the commanded signal, refined to a fraction of a sample by
   band-limited interpolation of the correlation (from the zero-padded cross
   spectrum); positive means the measurement lags.
+* Resonance peaks (:func:`frf_peaks`) are read off the project's H1 FRF
+  estimate (:func:`rths_design.sysid.frf_estimation.estimate_frf`, Welch).
 """
 
 from __future__ import annotations
@@ -31,6 +35,8 @@ from rths_design.errors import InputError
 
 __all__ = [
     "nrmse",
+    "lowpassed_nrmse",
+    "frf_peaks",
     "lowpass",
     "tracking_delay",
     "tracking_errors",
@@ -87,7 +93,7 @@ def lowpass(x, fs, cutoff=LOWPASS_HZ, order=4):
 
 
 def nrmse(x, ref):
-    """Normalized RMS error ``rms(x - ref) / rms(ref)``.
+    """Normalized RMS error ``rms(x - ref) / rms(ref)`` of the signals as given (no filtering).
 
     Parameters
     ----------
@@ -111,6 +117,31 @@ def nrmse(x, ref):
     if r == 0:
         raise InputError("reference signal is identically zero; its NRMSE is undefined")
     return float(np.sqrt(np.mean((x - ref) ** 2)) / r)
+
+
+def lowpassed_nrmse(x, ref, fs, lowpass_hz=LOWPASS_HZ):
+    """Normalized RMS error ``rms(e) / rms(ref)`` after a zero-phase low-pass of both signals.
+
+    The response criterion (:func:`response_errors`' ``nrmse``): both are
+    filtered by :func:`lowpass` first, so sensor noise above the band does
+    not count as error.
+
+    Parameters
+    ----------
+    x, ref : array_like
+        Same length, same sample rate, 1-D, finite, at least 8 samples
+        (absolute accelerations, m/s^2).
+    fs : float
+        Sample rate, Hz.
+    lowpass_hz : float
+        Cutoff of the 4th-order Butterworth low-pass applied forward-backward
+        to both, Hz (20 Hz: twice the compensation band).
+
+    Returns
+    -------
+    float
+    """
+    return nrmse(lowpass(_signal(x, "signal"), fs, lowpass_hz), lowpass(_signal(ref, "reference"), fs, lowpass_hz))
 
 
 def tracking_delay(command, measured, fs, max_lag=0.1):
@@ -225,6 +256,43 @@ def response_errors(response, reference, fs, lowpass_hz=LOWPASS_HZ):
         "reference_peak": peak_r,
         "lowpass_hz": float(lowpass_hz),
     }
+
+
+def frf_peaks(u, y, fs, bands, nperseg=16384):
+    """Resonance peaks of the H1 FRF ``y/u``: frequency (Hz, parabolic interpolation of ln|H|) and level (dB).
+
+    Parameters
+    ----------
+    u, y : array_like
+        Input and output.
+    fs : float
+        Hz.
+    bands : sequence of (float, float)
+        One search band per mode, Hz.
+    nperseg : int
+        Welch segment length.
+
+    Returns
+    -------
+    list of (float, float)
+    """
+    from rths_design.sysid.frf_estimation import estimate_frf
+
+    frf = estimate_frf(np.asarray(u, float), np.asarray(y, float), fs, method="welch", estimator="H1",
+                       nperseg=nperseg)
+    f, mag = frf.freq, np.abs(frf.response[0])
+    df = 1.0 / (nperseg * (1.0 / fs))  # the line spacing, as numpy.fft.rfftfreq computes it
+    out = []
+    for lo, hi in bands:
+        sel = np.flatnonzero((f > lo) & (f < hi))
+        if sel.size < 3:
+            raise InputError(f"frf_peaks: band ({lo}, {hi}) Hz holds fewer than 3 frequencies")
+        i = int(sel[np.argmax(mag[sel])])
+        y0, y1, y2 = np.log(mag[i - 1:i + 2])
+        shift = 0.5 * (y0 - y2) / (y0 - 2 * y1 + y2)
+        peak = y1 - 0.25 * (y0 - y2) * shift
+        out.append((float(f[i] + shift * df), float(20 * np.log10(np.e) * peak)))
+    return out
 
 
 @dataclass

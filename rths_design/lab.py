@@ -1,6 +1,6 @@
 """Run tests on the rig or the twin from design-side code (notebooks, demo).
 
-A thin layer over :mod:`rths_runtime.rths`: open the rig named by a spec, play
+A thin layer over :mod:`rths_runtime.loops`: open the rig named by a spec, play
 a table command open loop into a record file, and load that record back as a
 :class:`rths_design.io.Record`.
 """
@@ -78,7 +78,7 @@ def play(spec, table_cmd, fs, path, *, seed=0, paced=False, metadata=None, statu
     ----------
     spec : str
         ``"twin:CONFIG"`` or ``"quanser[:CONFIG[:ID]]"`` (see
-        :func:`rths_runtime.rths.open_rig`).
+        :func:`rths_runtime.loops.open_rig`).
     table_cmd : array_like
         Table displacement command, m, one value per sample at ``fs``; starts at 0.
     fs : float
@@ -108,7 +108,7 @@ def play(spec, table_cmd, fs, path, *, seed=0, paced=False, metadata=None, statu
         The runtime's summary: samples, peaks, overruns, interlock events, tripped.
     """
     from rths_design.io import load_record
-    from rths_runtime.rths import open_rig, run_playback
+    from rths_runtime.loops import open_rig, run_playback
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -25,7 +25,7 @@ from rths_runtime import rig
 from rths_design.errors import InputError
 
 __all__ = [
-    "Limits",
+    "MotionLimits",
     "Feasibility",
     "TABLE_STROKE_MARGIN",
     "TABLE_VEL_LIMIT",
@@ -63,8 +63,11 @@ CART_ACC_LIMIT = (
 
 
 @dataclass(frozen=True)
-class Limits:
-    """Symmetric kinematic limits of one actuator.
+class MotionLimits:
+    """Symmetric kinematic limits of one actuator: the envelope a design keeps its commands in.
+
+    Not the rig's interlocks (:class:`rths_runtime.rig.TripLimits`), which stop
+    a run; these limits keep a command clear of them.
 
     Parameters
     ----------
@@ -88,8 +91,8 @@ class Limits:
         return {"displacement": self.stroke, "velocity": self.velocity, "acceleration": self.acceleration}
 
 
-TABLE_LIMITS = Limits("table", rig.TABLE_STROKE - TABLE_STROKE_MARGIN, TABLE_VEL_LIMIT, rig.TABLE_ACC_LIMIT)
-CART_LIMITS = Limits("cart", rig.CART_STROKE - CART_STROKE_MARGIN, CART_VEL_LIMIT, CART_ACC_LIMIT)
+TABLE_LIMITS = MotionLimits("table", rig.TABLE_STROKE - TABLE_STROKE_MARGIN, TABLE_VEL_LIMIT, rig.TABLE_ACC_LIMIT)
+CART_LIMITS = MotionLimits("cart", rig.CART_STROKE - CART_STROKE_MARGIN, CART_VEL_LIMIT, CART_ACC_LIMIT)
 
 _UNITS = {"displacement": "m", "velocity": "m/s", "acceleration": "m/s^2"}
 
@@ -215,7 +218,7 @@ def check_peaks(peaks, limits=TABLE_LIMITS, scale=1.0):
     ----------
     peaks : dict
         ``{"displacement": m, "velocity": m/s, "acceleration": m/s^2}`` at amplitude ``scale``.
-    limits : Limits, optional
+    limits : MotionLimits, optional
         The actuator's limits (default: the table's).
     scale : float, optional
         The amplitude factor the peaks belong to (default 1).

@@ -1,7 +1,8 @@
 """One self-contained HTML report of a demo (or any run summary) with its figures embedded.
 
-:func:`write_report` reads a summary (the dict :func:`rths_design.demo.run_demo`
-returns, or ``out/summary.json``) and writes ``out/report.html``: one file,
+:func:`write_report` reads a summary (the dict
+:func:`rths_design.workflows.demo.run_demo` returns, or ``out/summary.json``)
+and writes ``out/report.html``: one file,
 figures embedded as base64 PNG (``data:`` URIs), inline CSS, no scripts and no
 external assets, so it can be mailed or archived on its own.
 

@@ -1,6 +1,6 @@
 """Runtime errors (standard library only)."""
 
-__all__ = ["RuntimeFault", "BundleError", "InterlockTrip"]
+__all__ = ["RuntimeFault", "BundleError", "RigError", "TwinError", "TestError", "InterlockTrip"]
 
 
 class RuntimeFault(Exception):
@@ -9,6 +9,20 @@ class RuntimeFault(Exception):
 
 class BundleError(RuntimeFault, ValueError):
     """A bundle is malformed, tampered with, or does not fit this loop."""
+
+
+class RigError(RuntimeFault, ValueError):
+    """A rig parameter is invalid (the message names it)."""
+
+
+class TwinError(RuntimeFault, ValueError):
+    """Bad twin configuration, parameter or fault specification."""
+
+
+class TestError(RuntimeFault, ValueError):
+    """A test input (bundle, motion, scale, rig) is invalid; the message names it."""
+
+    __test__ = False  # not a pytest test class despite its name
 
 
 class InterlockTrip(RuntimeFault):

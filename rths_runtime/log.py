@@ -33,6 +33,7 @@ import zlib
 from array import array
 
 from rths_runtime.errors import RuntimeFault
+from rths_runtime.jsonio import dumps
 
 __all__ = [
     "MAGIC",
@@ -60,11 +61,9 @@ class RecordError(RuntimeFault, ValueError):
     """A record file cannot be written or read (the message names the file)."""
 
 
-def _jsonable(obj):
-    # Metadata may carry floats that JSON has no literal for, or tuples.
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return repr(obj)
-    return str(obj)
+def _json(obj):
+    # Strict JSON: NaN and inf become null; an object JSON has no form for is written as its str().
+    return dumps(obj, default=str).encode()
 
 
 def _chunk(kind, payload):
@@ -79,7 +78,7 @@ class RecordWriter:
     path : str or os.PathLike
         File to create (an existing file is replaced).
     channels : sequence of str
-        Channel names, one per column (see DESIGN.md for the SI names).
+        Channel names, one per column (the project names, see docs/architecture.md).
     units : sequence of str
         Unit of each channel (``"m"``, ``"m/s^2"``, ``"V"``, ``"count"``, ...).
     fs : float
@@ -130,7 +129,7 @@ class RecordWriter:
             "metadata": metadata or {},
         }
         try:
-            head = json.dumps(header, default=_jsonable).encode()
+            head = _json(header)
         except (TypeError, ValueError) as exc:
             raise RecordError(f"{self.path}: metadata is not JSON-serializable ({exc})") from exc
         try:
@@ -212,7 +211,7 @@ class RecordWriter:
         self.flush()
         body = {"t": t, "kind": str(kind), "message": str(message)}
         body.update(data)
-        self._write(_chunk(b"EVNT", json.dumps(body, default=_jsonable).encode()))
+        self._write(_chunk(b"EVNT", _json(body)))
 
     def close(self, summary=None):
         """Flush, write the SUMM chunk (``summary`` dict, may be empty) and close.  Idempotent.
@@ -230,7 +229,7 @@ class RecordWriter:
             self.flush()
             body = dict(summary or {})
             body.setdefault("samples", self.samples)
-            self._write(_chunk(b"SUMM", json.dumps(body, default=_jsonable).encode()))
+            self._write(_chunk(b"SUMM", _json(body)))
         finally:
             self.closed = True
             os.close(self._fd)

@@ -73,7 +73,7 @@ def test_compensated_cart_measured_through_the_cli(drive, capsys):
         rec = load_record(d / f"{name}.rec")
         rec.channels["desired"] = load_record(d / "ver.npz").channel("cart1_cmd")
         rec.units["desired"] = "m"
-        from rths_design.sysid.frf import frf_from_record
+        from rths_design.sysid.frf_estimation import frf_from_record
 
         frf = frf_from_record(rec, "desired", ["cart1_pos"], nperseg=4000)
         results[name] = residuals(frf.freq, frf.response[0], (0.5, 10.0)).as_dict()

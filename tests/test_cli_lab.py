@@ -219,7 +219,7 @@ def test_run_bad_rig_spec(tmp_path, capsys):
 def test_design_velocity_limit_is_the_runtime_interlock(fake_quanser, ratio, trips):
     """The design side's velocity peak (rths_design.limits) is the quantity the rig's set-point
     interlock checks: just under the limit plays, just over it trips on ref_velocity."""
-    from rths_runtime.rths import open_rig, run_playback
+    from rths_runtime.loops import open_rig, run_playback
 
     fs, f = 1000.0, 4.0
     t = np.arange(int(fs / f) + 1) / fs

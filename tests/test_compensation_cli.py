@@ -7,7 +7,8 @@ import pytest
 from scipy import signal
 
 from rths_design.cli import main
-from rths_design.compensation import as_plant, load_fit
+from rths_design.compensation import as_plant
+from rths_design.sysid.plant import DelayedPlant
 from rths_runtime.bundle import load_bundle
 from rths_runtime.errors import BundleError
 
@@ -46,10 +47,10 @@ def test_compensate_writes_a_bundle_the_runtime_loads(tmp_path, fit_file, method
     np.testing.assert_allclose(b.make_filter("table_cmd").run(x.tolist()), signal.sosfilt(np.array(spec.sos), x),
                                rtol=0, atol=1e-12 * max(1.0, np.abs(signal.sosfilt(np.array(spec.sos), x)).max()))
     # the residuals reported are those of the stored discrete filter on the fitted plant
-    fit = load_fit(fit_file)
+    fit = DelayedPlant.load(fit_file)
     f = np.linspace(0.01, 10.0, 200)
     _, h = signal.sosfreqz(np.array(spec.sos), worN=f, fs=1000.0)
-    worst = np.max(np.abs(h * as_plant(fit.G, fit.tau).frf(f) - 1))
+    worst = np.max(np.abs(h * as_plant(fit.tf, fit.delay).frequency_response(f) - 1))
     assert summary["residuals_discrete"]["worst_error"] == pytest.approx(worst, rel=1e-6)
     if method == "convex":
         assert summary["residuals"]["worst_error"] <= summary["reference_inverse"]["worst_error"] * (1 + 1e-6)

@@ -26,7 +26,7 @@ def test_convex_meets_or_beats_inverse_under_same_bound(plant, bound):
     X = design_convex(G, tau, BAND, fs=FS, max_hf_gain_db=bound)
     inv = design_inverse(G, tau, BAND, fs=FS, max_hf_gain_db=bound)
     f = band_grid(BAND, 200)
-    P = as_plant(G, tau).frf(f)
+    P = as_plant(G, tau).frequency_response(f)
     worst_convex = np.max(np.abs(X.frf(f) * P - 1))
     worst_inverse = np.max(np.abs(inv.frf(f) * P - 1))
     assert worst_convex <= worst_inverse * (1 + 1e-6)
@@ -52,7 +52,7 @@ def test_weighted_objective_minimizes_least_squares_error():
     worst = design_convex(G, tau, BAND, max_hf_gain_db=12.0, objective="worst")
     ls = design_convex(G, tau, BAND, max_hf_gain_db=12.0, objective="weighted")
     f = band_grid(BAND, 200)
-    P = as_plant(G, tau).frf(f)
+    P = as_plant(G, tau).frequency_response(f)
 
     def sse(C):
         return np.sum(np.abs(C.frf(f) * P - 1) ** 2)
@@ -68,7 +68,7 @@ def test_design_on_measured_frf():
     G, tau = actuator()
     rng = np.random.default_rng(4)
     f = np.linspace(0.1, 12.0, 120)
-    H = as_plant(G, tau).frf(f) * (1 + 0.003 * (rng.normal(size=f.size) + 1j * rng.normal(size=f.size)))
+    H = as_plant(G, tau).frequency_response(f) * (1 + 0.003 * (rng.normal(size=f.size) + 1j * rng.normal(size=f.size)))
     X = design_convex(G, tau, BAND, max_hf_gain_db=12.0, frf=(f, H))
     assert X.info["on"] == "measured FRF"
     inside = f <= BAND[1]
@@ -94,7 +94,7 @@ def test_target_delay_is_easier_than_unity_and_is_kept():
     delayed = design_convex(G, tau, BAND, max_hf_gain_db=12.0, target_delay=td)
     assert delayed.info["residuals"]["worst_error"] < unity.info["residuals"]["worst_error"]
     f = band_grid(BAND, 200)  # the design's own grid
-    H = delayed.frf(f) * as_plant(G, tau).frf(f)
+    H = delayed.frf(f) * as_plant(G, tau).frequency_response(f)
     assert residuals(f, H, BAND, target_delay=td).worst_error == pytest.approx(
         delayed.info["residuals"]["worst_error"], rel=1e-9)
     # relative to unity, the equivalent delay is the target plus the residual one (phase is linear in td)
@@ -123,7 +123,7 @@ def test_discrete_iir_variant_with_inverse_poles():
     G, tau = actuator()
     D = design_convex_discrete(G, tau, BAND, FS, poles="inverse", max_hf_gain_db=12.0)
     f = band_grid(BAND, 100)
-    H = D.frf(f) * as_plant(G, tau).frf(f)
+    H = D.frf(f) * as_plant(G, tau).frequency_response(f)
     assert residuals(f, H, BAND).phase_deg < 3.0
     _, h = signal.sosfreqz(D.sos, worN=[0.0], fs=FS)
     assert abs(h[0] * complex(G(0.0)) - 1) < 1e-6

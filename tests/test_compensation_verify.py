@@ -7,9 +7,10 @@ import pytest
 from scipy import signal
 
 from rths_design.compensation import (
-    as_plant, design_convex, discretize, estimate_frf, measured_compensated_frf, residuals,
+    as_plant, design_convex, discretize, measured_compensated_frf, residuals,
 )
-from rths_runtime.filters import SosFilter
+from rths_design.sysid.frf_estimation import estimate_frf
+from rths_runtime.dsp.sos import SosFilter
 
 from _compensation_plants import BAND, FS, actuator, sensor
 
@@ -38,7 +39,8 @@ def test_estimate_frf_recovers_a_known_filter():
     b, a = signal.butter(2, 30.0, fs=FS)
     u = rng.normal(size=60000)
     y = signal.lfilter(b, a, u)
-    f, H, coh = estimate_frf(u, y, FS, nperseg=4096)
+    frf = estimate_frf(u, y, FS, nperseg=4096)
+    f, H, coh = frf.freq, frf.response[0], frf.coherence[0]
     _, H_ref = signal.freqz(b, a, worN=f, fs=FS)
     band = (f > 0.5) & (f < 10)
     np.testing.assert_allclose(H[band], H_ref[band], rtol=5e-3, atol=5e-3)
@@ -76,4 +78,4 @@ def test_plant_frf_includes_delay():
     G, tau = sensor()
     f = np.array([2.0, 7.0])
     expected = np.array([complex(G(2j * math.pi * x)) for x in f]) * np.exp(-2j * np.pi * f * tau)
-    np.testing.assert_allclose(as_plant(G, tau).frf(f), expected, rtol=1e-12)
+    np.testing.assert_allclose(as_plant(G, tau).frequency_response(f), expected, rtol=1e-12)

@@ -44,7 +44,7 @@ def test_quick_demo_runs_and_writes_every_figure(demo):
 
 
 def test_modes_and_building_match_the_twin(demo):
-    from rths_design.stability.loops import twin_structure
+    from rths_design.stability import twin_structure
     from rths_design.sysid.building import ShearBuilding
 
     _, out, summary, _ = demo
@@ -126,16 +126,17 @@ def test_missing_motions_folder_is_one_line_exit_2(tmp_path, capsys):
 
 @pytest.mark.skipif(not MOTIONS.is_dir(), reason="../shared/data/ground_motions is absent")
 def test_real_record_is_picked_when_a_folder_is_given():
-    from rths_design.demo import PREFERRED_MOTIONS, _pick_motion
+    from rths_design.workflows.earthquake import PREFERRED_MOTIONS, pick_motion
 
     lines = []
-    motion, source = _pick_motion(MOTIONS, lines.append)
+    motion, source = pick_motion(MOTIONS, lines.append)
     assert Path(source).name == PREFERRED_MOTIONS[0]
     assert motion.pga > 1.0  # Kobe KJMA: about 8 m/s^2
 
 
 def test_compare_to_reference_measures_a_known_error(demo, tmp_path):
-    from rths_design.demo import DemoContext, compare_to_reference
+    from rths_design.workflows.demo import DemoContext
+    from rths_design.workflows.earthquake import compare_to_reference
     from rths_design.io import load_record
     from rths_design.io.records import Record
 
@@ -167,7 +168,7 @@ def test_realization1_reproduces_the_full_test(demo):
 def test_realization2_reproduces_the_full_test_and_its_margin_holds(demo):
     """Realization 2 on twin bottom against the full twin under the same table motion (issue targets: modes
     within 1 %); the drive model's margin checked on the twin as tests/test_realization2.py judges it."""
-    from rths_design.demo import GROWTH_THRESHOLD, ONSET_FACTORS
+    from rths_design.workflows.realization2 import GROWTH_THRESHOLD, ONSET_FACTORS
     from rths_runtime import rig as R
 
     steps = demo[2]["steps"]

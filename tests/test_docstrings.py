@@ -6,15 +6,31 @@ day it is written.
 It supersedes the per-area docstring tests (io, sysid, stability,
 compensation, twin, runtime), including what they checked beyond parameters:
 every module has a docstring and declares a non-empty ``__all__``; private modules'
-``__all__`` (internal API shared between modules, e.g. ``twin._linalg``) and
+``__all__`` (internal API shared between modules) and
 names re-exported from them are documented too; ``*args``/``**kwargs`` are
 documented; a function with parameters has a ``Parameters`` section.
+
+Trivial functions may have a one-line docstring instead (:func:`_is_trivial`).
+The rule: a function or method is trivial when
+
+* its docstring is a single line,
+* its body, the docstring excluded, is at most ``TRIVIAL_LINES`` (10) source
+  lines, and
+* that line names every parameter but ``self`` and ``cls`` as an inline
+  literal, the name between double backquotes (for example ``tau``; a starred
+  parameter with its stars, ``**kwargs``), so the line itself says what each
+  one is.
+
+A function without parameters needs no ``Parameters`` section in any case.
+Classes are not covered: their constructor parameters are always documented.
 """
 
+import ast
 import importlib
 import inspect
 import pkgutil
 import re
+import textwrap
 
 import pytest
 
@@ -67,6 +83,26 @@ def _public():
 
 PUBLIC = list(_public())
 
+#: Longest body (source lines, docstring excluded) of a function that may have a one-line docstring.
+TRIVIAL_LINES = 10
+
+
+def _is_trivial(func, doc):
+    """True if ``func``, documented by ``doc``, may skip ``Parameters`` (the rule in the module docstring)."""
+    if "\n" in doc.strip():
+        return False
+    try:
+        tree = ast.parse(textwrap.dedent(inspect.getsource(func)))
+    except (OSError, TypeError, SyntaxError):
+        return False  # no source to measure: not trivial
+    node = tree.body[0]
+    body = node.body[1:] if ast.get_docstring(node) is not None else node.body
+    if not body or body[-1].end_lineno - body[0].lineno + 1 > TRIVIAL_LINES:
+        return False
+    stars = {inspect.Parameter.VAR_POSITIONAL: "*", inspect.Parameter.VAR_KEYWORD: "**"}
+    params = [p for n, p in inspect.signature(func).parameters.items() if n not in ("self", "cls")]
+    return all(f"``{stars.get(p.kind, '')}{p.name}``" in doc for p in params)
+
 
 def _field_pattern(param):
     """Regex of a numpydoc parameter line naming ``param``.
@@ -98,9 +134,9 @@ def test_the_walk_reaches_every_area():
     """Guards the walk itself: the areas the superseded tests named are all in it."""
     names = {q.rsplit(".", 1)[0] for q, _, _ in PUBLIC} | {q for q, _, _ in PUBLIC}
     for module in ("rths_design.io.records", "rths_design.sysid.frf", "rths_design.stability.margin",
-                   "rths_design.compensation.inverse", "rths_design.compensation._plant",
-                   "rths_runtime.bundle", "rths_runtime.filters", "rths_runtime.card", "rths_runtime.rig",
-                   "rths_runtime.log", "rths_runtime.rths", "rths_runtime.twin.card", "rths_runtime.twin._linalg"):
+                   "rths_design.compensation.inverse", "rths_design.compensation.plant",
+                   "rths_runtime.bundle", "rths_runtime.dsp", "rths_runtime.card", "rths_runtime.rig",
+                   "rths_runtime.log", "rths_runtime.loops", "rths_runtime.twin.card", "rths_runtime.twin.sensors"):
         assert any(n.startswith(module + ".") for n in names), module
 
 
@@ -125,7 +161,58 @@ def test_parameters_are_documented(qualname, obj, target):
             if inherited is not None and inherited.__doc__:
                 doc += "\n" + inspect.getdoc(inherited)
     params = [p for n, p in inspect.signature(target).parameters.items() if n not in ("self", "cls")]
+    if not inspect.isclass(obj) and _is_trivial(target, inspect.getdoc(obj)):
+        return
     if params and not inspect.isclass(obj):
         assert re.search(r"^Parameters\n-{3,}$", doc, re.MULTILINE), f"{qualname}: no Parameters section"
     for p in params:
         assert re.search(_field_pattern(p), doc, re.MULTILINE), f"{qualname}: parameter '{p.name}' undocumented"
+
+
+def _twice(x):
+    """Twice ``x``."""
+    return 2 * x
+
+
+def _twice_unnamed(x):
+    """Twice the input."""
+    return 2 * x
+
+
+def _twice_two_lines(x):
+    """Twice ``x``.
+
+    More text.
+    """
+    return 2 * x
+
+
+def _scaled(x, **kwargs):
+    """``x`` times ``kwargs["k"]``."""
+    return x * kwargs["k"]
+
+
+def _long(x):
+    """Twice ``x``, the long way."""
+    y = x
+    y = y + 0
+    y = y + 0
+    y = y + 0
+    y = y + 0
+    y = y + 0
+    y = y + 0
+    y = y + 0
+    y = y + 0
+    y = y + 0
+    return 2 * y
+
+
+def test_the_trivial_rule():
+    """The one-line rule of the module docstring, on examples either side of each condition."""
+    def trivial(f):
+        return _is_trivial(f, inspect.getdoc(f))
+    assert trivial(_twice)
+    assert not trivial(_twice_unnamed)       # the line does not name ``x``
+    assert not trivial(_twice_two_lines)     # more than one line: the full sections apply
+    assert not trivial(_scaled)              # ``**kwargs`` must be named with its stars
+    assert not trivial(_long)                # 11 body lines

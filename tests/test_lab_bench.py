@@ -10,7 +10,7 @@ import pytest
 from rths_design.cli import main
 from rths_design.io import feasibility, load_ground_motion, load_record, motion_to_table_command
 from rths_runtime.errors import InterlockTrip
-from rths_runtime.rths import open_rig, run_playback
+from rths_runtime.loops import open_rig, run_playback
 
 KOBE = "RSN1106_Kobe1995_KJMA_000_PEER-NGA.AT2"
 

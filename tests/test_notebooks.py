@@ -23,6 +23,8 @@ nbclient = pytest.importorskip("nbclient")
 pytest.importorskip("ipykernel")
 
 NOTEBOOK_DIR = Path(__file__).resolve().parents[1] / "notebooks"
+#: Real ground-motion records beside the checkout, when present: notebook 04 reads RTHS_MOTIONS.
+SHARED_MOTIONS = NOTEBOOK_DIR.parents[1] / "shared" / "data" / "ground_motions"
 SOURCES = sorted(NOTEBOOK_DIR.glob("[0-9][0-9]_*.py"))
 #: s per notebook; the brief asks for < 60 s each on this machine, with room for a loaded CI runner.
 CELL_TIMEOUT = 300
@@ -66,6 +68,8 @@ def test_ipynb_is_paired_and_in_sync(source):
 def test_notebook_runs_top_to_bottom(source, tmp_path, monkeypatch):
     # A forced non-interactive backend would keep the figures out of the notebook.
     monkeypatch.delenv("MPLBACKEND", raising=False)
+    if SHARED_MOTIONS.is_dir():
+        monkeypatch.setenv("RTHS_MOTIONS", str(SHARED_MOTIONS))
     nb = jupytext.read(source)
     nb.cells.append(nbformat.v4.new_code_cell(PREFIX_PROBE))
     before = _snapshot(NOTEBOOK_DIR)

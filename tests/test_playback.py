@@ -14,7 +14,7 @@ from rths_runtime import rig as R
 from rths_runtime.card import CardError
 from rths_runtime.errors import InterlockTrip
 from rths_runtime.log import read_record
-from rths_runtime.rths import PlaybackError, open_rig, run_playback
+from rths_runtime.loops import PlaybackError, open_rig, run_playback
 
 FS = 1000.0
 HAVE_TWIN = importlib.util.find_spec("rths_runtime.twin.card") is not None
@@ -156,7 +156,7 @@ def test_raise_on_trip(tmp_path):
 def test_cart_feedforward_matches_the_drive_models_inverse():
     # independent reference: rths_design's numpy inverse model on the backward differences of the reference
     from rths_design.sysid.cart import CartDriveModel
-    from rths_runtime.rths import CartFeedForward
+    from rths_runtime.loops import CartFeedForward
 
     drive = CartDriveModel(0.65, 1.73, 7.7, 3.0, 0.3)
     fs = 1000.0
@@ -172,7 +172,7 @@ def test_cart_feedforward_matches_the_drive_models_inverse():
 
 
 def test_cart_playback_refuses_bad_input():
-    from rths_runtime.rths import CartFeedForward
+    from rths_runtime.loops import CartFeedForward
     from rths_runtime.twin.card import TwinCard
 
     with pytest.raises(PlaybackError, match="force_per_volt"):
@@ -188,7 +188,7 @@ def test_cart_playback_refuses_bad_input():
 def test_quanser_cart_playback_with_the_drive_feedforward(monkeypatch):
     # the double's cart is linear (force per volt b, damping c, no friction) on a rigid floor: with its exact
     # parameters the feed-forward leaves the PD loop almost nothing to correct
-    from rths_runtime.rths import CartFeedForward
+    from rths_runtime.loops import CartFeedForward
 
     qd.install(monkeypatch)
     errors = {}

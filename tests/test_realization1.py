@@ -6,7 +6,7 @@ tests the table follows the ground motion at the same time: "under the same
 table motion").  Accelerations compared are the twin's true absolute floor
 accelerations (its ``truth()``), the numerical floor's from the record aligned
 by the record's stated ``num_time_lag``; NRMSE is ``rms(e)/rms(ref)`` after a
-zero-phase 20 Hz low-pass of both (:func:`rths_design.export.nrmse`).
+zero-phase 20 Hz low-pass of both (:func:`rths_design.evaluation.lowpassed_nrmse`).
 """
 
 from __future__ import annotations
@@ -18,15 +18,17 @@ import numpy as np
 import pytest
 
 import quanser_double as qd
-from rths_design.export import (build_test_bundle, delays_from_record, frf_peaks, nrmse, trim_loop_delay)
+from rths_design.bundles import build_test_bundle
+from rths_design.evaluation import frf_peaks, lowpassed_nrmse
 from rths_design.io import load_record
+from rths_design.stability import realization1
 from rths_design.sysid.building import ShearBuilding
+from rths_design.sysid.delays import delays_from_record, trim_loop_delay
 from rths_design.sysid.excitation import blwn
 from rths_runtime import rig as R
 from rths_runtime.log import read_record
-from rths_runtime.realizations import (TestError, check_test_feasible, loads_test_bundle,
-                                       open_test_rig, playback_command, run_test)
-from rths_runtime.rths import run_playback
+from rths_runtime.bundle import TestError, loads_test_bundle
+from rths_runtime.loops import check_test_feasible, open_test_rig, playback_command, run_playback, run_test
 from rths_runtime.twin.card import TwinCard
 from rths_runtime.twin.params import TwinParams
 
@@ -72,7 +74,7 @@ def design(tmp_path_factory):
     run_test(rig, trial, blwn(30, fs=FS, seed=4, rms_acc=0.2), recorder=tmp / "trial.rec")
     rec = read_record(tmp / "trial.rec")
     residual = trim_loop_delay(np.asarray(rec.channels["num_ag"]), np.asarray(rec.channels["floor2_acc"]), FS,
-                               building)
+                               realization1(building))
     final = dict(delays, sensor=delays["sensor"] + residual)
     doc = build_test_bundle(1, building, 1, FS, delays=final)
     return {"bundle": loads_test_bundle(json.dumps(doc)), "delays": delays, "residual": residual, "tmp": tmp}
@@ -136,8 +138,8 @@ def test_earthquakes_within_5_percent_nrmse(design, ground_motions_dir, name):
         except TestError as exc:
             scale *= 0.95 * float(re.search(r"at most ([0-9.e+-]+)", str(exc)).group(1))
     full, top, num_a1, _ = run_pair(design, xg * scale)
-    e1 = nrmse(num_a1, full[:, 0], FS)
-    e2 = nrmse(top[:, 1], full[:, 1], FS)
+    e1 = lowpassed_nrmse(num_a1, full[:, 0], FS)
+    e2 = lowpassed_nrmse(top[:, 1], full[:, 1], FS)
     print(f"{name}: scale {scale:.3g}, NRMSE floor 1 {e1:.2%}, floor 2 {e2:.2%}")
     assert e1 < 0.05 and e2 < 0.05, f"{name}: NRMSE floor 1 {e1:.3%}, floor 2 {e2:.3%}"
 

@@ -20,17 +20,17 @@ import numpy as np
 import pytest
 from scipy import signal
 
+from rths_design.bundles import build_test_bundle
 from rths_design.errors import InputError
-from rths_design.export import build_test_bundle, frf_peaks, nrmse
-from rths_design.stability.loops import CartPlant, realization2
+from rths_design.evaluation import frf_peaks, lowpassed_nrmse
+from rths_design.stability import CartPlant, realization2
 from rths_design.sysid.building import ShearBuilding
 from rths_design.sysid.cart import CartDriveModel
 from rths_design.sysid.excitation import blwn
 from rths_runtime import rig as R
 from rths_runtime.log import read_record
-from rths_runtime.realizations import (R2_SETTLE, Realization2Step, TestError, check_test_feasible, loads_test_bundle,
-                                       run_test)
-from rths_runtime.rths import run_playback
+from rths_runtime.bundle import TestError, loads_test_bundle
+from rths_runtime.loops import R2_SETTLE, Realization2Step, check_test_feasible, run_playback, run_test
 from rths_runtime.twin.card import TwinCard
 from rths_runtime.twin.params import TwinParams
 
@@ -232,8 +232,8 @@ def test_the_detector_stops_a_diverging_test_before_a_limit(setup, tmp_path):
 def test_standard_path_defaults_washout_and_start_up_settle(setup):
     # Realization 2 by default: the 0.1 Hz drift washout and the 2 s bias average it needs; a caller's settle wins,
     # and Realization 1 keeps the rig's own default.
-    from rths_design.export import DEFAULT_WASHOUT_HZ
-    from rths_runtime.realizations import open_test_rig
+    from rths_design.compensation.mass_path import DEFAULT_WASHOUT_HZ
+    from rths_runtime.loops import open_test_rig
 
     assert setup["bundle"].cart["washout_hz"] == DEFAULT_WASHOUT_HZ == 0.1
     r1 = loads_test_bundle(json.dumps(build_test_bundle(1, setup["building"], 1, FS, delays={"sensor": 0.0045})))
@@ -261,8 +261,8 @@ def test_unrolled_step_equals_the_generic_one(setup):
     doc = build_test_bundle(2, setup["building"], 1, FS, delays={"sensor": 0.0045},
                             compensators={"floor1_acc": dict(entry), "mass": dict(entry)})
     bun = loads_test_bundle(json.dumps(doc))
-    fast, generic = Realization2Step(bun), Realization2Step(bun)
-    generic._fast = False  # the generic path: bundle rows evaluated by DiscreteModel
+    fast, generic = Realization2Step(bun), Realization2Step(bun, unrolled=False)  # generated / the plain step
+    assert fast.source.startswith("def step(self, a1, v_cart=0.0):") and generic.source is None
     rng = np.random.default_rng(4)
     for a, v in zip(0.2 * rng.standard_normal(3000), 0.01 * rng.standard_normal(3000)):
         assert fast.step(a, v) == pytest.approx(generic.step(a, v), rel=1e-12, abs=1e-15)
@@ -315,7 +315,7 @@ def test_blwn_accuracy_against_the_full_twin(accurate, tmp_path):
     # with the 0.2 Hz washout before it 22 % and 20 %)
     xg = blwn(50, fs=FS, seed=3, rms_acc=0.05)
     full, a1, a2 = run_pair(accurate, xg, tmp_path)
-    e1, e2 = nrmse(a1, full[:, 0], FS), nrmse(a2, full[:, 1], FS)
+    e1, e2 = lowpassed_nrmse(a1, full[:, 0], FS), lowpassed_nrmse(a2, full[:, 1], FS)
     print(f"BLWN NRMSE floor 1 {e1:.2%}, floor 2 {e2:.2%}")
     assert e1 < 0.10 and e2 < 0.10, f"NRMSE floor 1 {e1:.3%}, floor 2 {e2:.3%}"
     ag = np.zeros_like(xg)
@@ -344,7 +344,7 @@ def test_earthquakes_nrmse(accurate, ground_motions_dir, name, tmp_path):
         except TestError as exc:
             scale *= 0.95 * float(re.search(r"at most ([0-9.e+-]+)", str(exc)).group(1))
     full, a1, a2 = run_pair(accurate, xg * scale, tmp_path)
-    e1 = nrmse(a1, full[:, 0], FS)
-    e2 = nrmse(a2, full[:, 1], FS)
+    e1 = lowpassed_nrmse(a1, full[:, 0], FS)
+    e2 = lowpassed_nrmse(a2, full[:, 1], FS)
     print(f"{name}: scale {scale:.3g}, NRMSE floor 1 {e1:.2%}, floor 2 {e2:.2%}")
     assert e1 < 0.10 and e2 < 0.10, f"{name}: NRMSE floor 1 {e1:.3%}, floor 2 {e2:.3%}"

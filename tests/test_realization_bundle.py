@@ -11,17 +11,22 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import signal
 
+from rths_design.bundles import build_test_bundle
 from rths_design.cli import main
+from rths_design.compensation.mass_path import (MASS_BAND, MASS_HF_START, drift_filter, mass_path_compensator,
+                                                mass_path_lead, sensor_model)
+from rths_design.compensation.statespace import prediction_row
 from rths_design.errors import InputError
-from rths_design.export import (MASS_BAND, MASS_HF_START, build_test_bundle, drift_filter, mass_path_compensator,
-                                mass_path_lead, prediction_row, sensor_model, trim_loop_delay)
+from rths_design.stability import realization1
 from rths_design.sysid.building import ShearBuilding
+from rths_design.sysid.delays import trim_loop_delay
 from rths_design.sysid.excitation import blwn
 from rths_runtime import rig as R
 from rths_runtime.errors import BundleError
 from rths_runtime.log import read_record
-from rths_runtime.realizations import (DiscreteModel, InstabilityDetector, TestError, ground_from_displacement,
-                                       load_test_bundle, loads_test_bundle, run_test, write_test_bundle)
+from rths_runtime.bundle import TestError, load_test_bundle, loads_test_bundle, write_test_bundle
+from rths_runtime.dsp import DiscreteModel, InstabilityDetector
+from rths_runtime.loops import ground_from_displacement, run_test
 from rths_runtime.twin.card import TwinCard
 from rths_runtime.twin.params import TwinParams
 
@@ -206,7 +211,7 @@ def test_mass_path_compensator_beats_the_lead_under_the_same_loop_gain_bound():
     assert np.abs(_path(sos, hf, sensor, tau_a)).max() <= bound * (1 + 1e-4)
     # robust: the bound holds for an accelerometer MASS_SENSOR_SPREAD faster than modelled (a faster sensor
     # rolls off later, under the compensator's rising gain)
-    from rths_design.export import MASS_SENSOR_SPREAD
+    from rths_design.compensation.mass_path import MASS_SENSOR_SPREAD
 
     fast = sensor_model(sensor_delay / (1 + MASS_SENSOR_SPREAD))
     assert np.abs(_path(sos, hf, fast, tau_a)).max() <= bound * (1 + 1e-4)
@@ -259,13 +264,13 @@ def test_trim_recovers_a_known_residual_delay(lag):
     b = building()
     ag = blwn(20, fs=FS, seed=2, rms_acc=0.2)
     a2, tau = _delayed_r1(b, ag, lag)
-    assert trim_loop_delay(ag, a2, FS, b) == pytest.approx(tau, abs=1e-5)
+    assert trim_loop_delay(ag, a2, FS, realization1(b)) == pytest.approx(tau, abs=1e-5)
 
 
 def test_trim_refuses_a_reference_for_the_time_method():
     ag = blwn(5, fs=FS, seed=2)
     with pytest.raises(InputError, match="method='frf' only"):
-        trim_loop_delay(ag, ag, FS, building(), reference=(ag, ag))
+        trim_loop_delay(ag, ag, FS, realization1(building()), reference=(ag, ag))
 
 
 def test_ground_shift_interpolates_exactly_for_a_line():
@@ -329,7 +334,7 @@ def test_paced_twin_keeps_the_wall_clock(r1_doc):
     import time
 
     bundle = loads_test_bundle(json.dumps(r1_doc))
-    from rths_runtime.realizations import open_test_rig
+    from rths_runtime.loops import open_test_rig
 
     rig = open_test_rig("twin", bundle, paced=True, settle=0.05)
     t0 = time.perf_counter()

@@ -11,9 +11,9 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from rths_design.demo import plain
 from rths_design.errors import InputError
 from rths_design.report import PAPER_ROWS, format_value, render_report, write_report
+from rths_design.workflows.demo import summary_jsonable as plain
 
 
 def _png(path, seed=0):

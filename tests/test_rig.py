@@ -481,3 +481,22 @@ def test_unpaced_twin_counts_overruns_without_tripping():
             rig.write(smooth(s.t))
     card.close()
     assert rig.overruns > 2 and rig.tripped is None
+
+
+def test_drive_law_inverts_and_keeps_the_feed_forward_numbers():
+    alpha, beta, fc, vs = R.CART_FORCE_PER_VOLT, R.CART_DAMPING, 0.3, 1e-3
+    for force, v in ((0.8, 0.05), (-1.2, -0.2), (0.0, 0.0), (0.3, 2e-4)):
+        volts = R.drive_voltage(force, v, alpha, beta, fc, vs)
+        # the expression the runtime's feed-forward evaluated before the law had one home, bit for bit
+        assert volts == (force + beta * v + fc * math.tanh(v / vs)) / alpha
+        assert R.drive_force(volts, v, alpha, beta, fc, vs) == pytest.approx(force, abs=1e-12)
+    # positive volts push the cart towards positive positions; motion against it is braked
+    assert R.drive_force(1.0, 0.0, alpha, beta) == alpha
+    assert R.drive_force(0.0, 0.1, alpha, beta, fc) == pytest.approx(-0.1 * beta - fc)
+    assert R.drive_voltage(0.0, -0.1, alpha, beta, fc, v_smooth=0.0) == pytest.approx((-0.1 * beta - fc) / alpha)
+    # element-wise on arrays (the design side's identification)
+    v = np.array([-0.1, 0.0, 0.1])
+    np.testing.assert_allclose(R.drive_force(np.ones(3), v, alpha, beta, fc, bias=0.2),
+                               alpha - beta * v - fc * np.sign(v) + 0.2)
+    np.testing.assert_allclose(R.drive_voltage(np.ones(3), v, alpha, beta, fc),
+                               (1.0 + beta * v + fc * np.tanh(v / R.V_SMOOTH)) / alpha)

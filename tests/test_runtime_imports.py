@@ -41,11 +41,25 @@ def _runtime_modules():
     return names
 
 
+#: The runtime's layout (docs/architecture.md): every one must be found, and so imported by the probe below.
+REQUIRED = (
+    "rths_runtime.card", "rths_runtime.log", "rths_runtime.errors", "rths_runtime.jsonio",
+    "rths_runtime.cli", "rths_runtime.__main__",
+    "rths_runtime.rig", "rths_runtime.rig.constants", "rths_runtime.rig.servo", "rths_runtime.rig.interlocks",
+    "rths_runtime.rig.drive", "rths_runtime.rig.rig",
+    "rths_runtime.dsp", "rths_runtime.dsp.sos", "rths_runtime.dsp.statespace", "rths_runtime.dsp.detector",
+    "rths_runtime.bundle", "rths_runtime.bundle.seal", "rths_runtime.bundle.filter_bundle",
+    "rths_runtime.bundle.testbundle",
+    "rths_runtime.loops", "rths_runtime.loops.runner", "rths_runtime.loops.playback",
+    "rths_runtime.loops.realization1", "rths_runtime.loops.realization2", "rths_runtime.loops.preflight",
+    "rths_runtime.loops.command",
+)
+
+
 def test_runtime_modules_are_found():
     names = _runtime_modules()
-    for required in ("rths_runtime.card", "rths_runtime.rig", "rths_runtime.log", "rths_runtime.rths",
-                     "rths_runtime.errors"):
-        assert required in names
+    missing = [name for name in REQUIRED if name not in names]
+    assert not missing, missing
 
 
 def test_runtime_imports_only_the_standard_library():

@@ -9,8 +9,8 @@ import pytest
 from rths_design.errors import InputError
 from rths_design.stability import rightmost_roots
 from rths_design.stability.feasibility import cart_demand
-from rths_design.stability.loops import (Stories, continuous_equivalent, realization1,
-                                         realization2, reference_frf, twin_structure)
+from rths_design.stability import (Stories, continuous_equivalent, realization1, realization2,
+                                   reference_frf, twin_structure)
 
 F = np.linspace(0.2, 8.0, 300)
 
@@ -46,7 +46,7 @@ def test_realization2_mass_bookkeeping():
         assert err["dm"] < 1e-9
         assert err["paper"] > 0.5 and err["none"] > 0.1
     # high-frequency loop gains (neutral type): force mode (m_AMD + dm) / (M_r - m_AMD),
-    # about 0.7 (DESIGN.md); position mode dm / M_r
+    # about 0.7 (docs/stability.md); position mode dm / M_r
     Mr = budget["plate"] + budget["cart"]
     gains = {mode: float(np.asarray(realization2(cart_mode=mode).open_loop().D).squeeze())
              for mode in ("force", "position")}
@@ -64,7 +64,7 @@ def test_loop_margin_is_exact_root_of_delta():
     P = np.polyval(np.asarray(loop.P.num[0][0], float), s)
     Q = complex(np.asarray(loop.Q(s)).squeeze())
     assert abs(P + s ** 2 * Q * np.exp(-s * res.tau)) < 1e-9 * abs(P)
-    assert 1e-3 < res.tau < 0.05   # a few milliseconds (DESIGN.md)
+    assert 1e-3 < res.tau < 0.05   # a few milliseconds
 
 
 def test_headroom_subtracts_named_delays():
@@ -182,7 +182,7 @@ def test_runtime_cart_servo_needs_compensation():
     # the runtime's 6 Hz cart servo: Realization 2 is unstable without delay;
     # an inverse compensator with a 100 Hz second-order roll-off restores a
     # margin of a few ms, checked against the spectral abscissa
-    from rths_design.stability.loops import cart_servo_tracking
+    from rths_design.stability import cart_servo_tracking
 
     G = cart_servo_tracking()
     plain = realization2(cart=G, cart_mode="position").margin()

@@ -77,7 +77,7 @@ def test_unknown_r2_parameter():
 def test_polynomial_fast_path_equals_loop_model(extra):
     import control as ct
 
-    from rths_design.stability.loops import realization2, twin_structure
+    from rths_design.stability import realization2, twin_structure
     from rths_design.stability.uncertainty import Realization2Headroom
 
     st, _ = twin_structure()

@@ -8,8 +8,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rths_design.errors import InputError
-from rths_design.sysid.fit import FitResult, RationalFit, fit_frf, scan_orders
+from rths_design.sysid.fit import RationalFit, fit_frf
 from rths_design.sysid.frf import FRF
+from rths_design.sysid.orders import scan_orders
+from rths_design.sysid.plant import DelayedPlant
 
 
 def _actuator(wn_hz=8.0, zeta=0.5, pole_hz=40.0):
@@ -118,7 +120,7 @@ def test_json_roundtrip(tmp_path):
     res = fit_frf(_frf(_actuator(), 0.01, F), 1, 3, delay="auto")
     path = tmp_path / "fit.json"
     res.to_json(path)
-    back = FitResult.from_json(path)
+    back = DelayedPlant.from_json(path)
     assert back.delay == res.delay
     np.testing.assert_allclose(back.frequency_response(F), res.frequency_response(F), rtol=1e-12)
     assert back.report["rms_db"] == res.report["rms_db"]

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from scipy import signal
 
 from rths_design.errors import InputError
-from rths_design.sysid.frf import FRF, FRFEstimator, effective_averages, estimate_frf
+from rths_design.sysid import FRF, FRFEstimator, effective_averages, estimate_frf
 
 # A smooth discrete system (short impulse response: negligible leakage bias at nperseg=256).
 B_SMOOTH, A_SMOOTH = signal.butter(2, 0.3)

@@ -10,7 +10,7 @@ from scipy import optimize, signal
 
 from rths_design.errors import InputError
 from rths_design.sysid.building import ShearBuilding, ShearBuildingFit, story_matrix
-from rths_design.sysid.frf import estimate_frf
+from rths_design.sysid.frf_estimation import estimate_frf
 from rths_design.sysid.modal import ModalFit, merge_frfs, peak_picking
 
 MASSES = np.array([2.0, 1.6])

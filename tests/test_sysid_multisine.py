@@ -5,7 +5,7 @@ import pytest
 
 from rths_design.errors import InputError
 from rths_design.limits import CART_LIMITS, TABLE_LIMITS, peaks_of
-from rths_design.sysid.frf import estimate_frf
+from rths_design.sysid.frf_estimation import estimate_frf
 from rths_design.sysid.multisine import multisine, swept_sine
 
 

@@ -12,7 +12,7 @@ from rths_runtime import rig as _rig  # noqa: E402
 
 from rths_design.io import load_record  # noqa: E402
 from rths_design.sysid.excitation import blwn  # noqa: E402
-from rths_design.sysid.frf import frf_from_record  # noqa: E402
+from rths_design.sysid.frf_estimation import frf_from_record  # noqa: E402
 from rths_design.sysid.modal import ModalFit  # noqa: E402
 
 
@@ -20,7 +20,7 @@ def _run_blwn(tmp_path, duration, seed, variation):
     fs = 1000.0
     card = twin_card.TwinCard(config="full", fs=fs, seed=seed, variation=variation)
     # The twin is not paced here: loop compute time is no deadline, so the overrun interlock is off.
-    rig = _rig.Rig(card, "full", fs=fs, limits=_rig.Limits(max_overruns=10 ** 9), recorder=tmp_path / "r.rec")
+    rig = _rig.Rig(card, "full", fs=fs, limits=_rig.TripLimits(max_overruns=10 ** 9), recorder=tmp_path / "r.rec")
     cmd = blwn(duration, fs=fs, cutoff=10.0, rms_acc=0.5, seed=seed)
     rig.start()
     try:
@@ -123,12 +123,12 @@ def test_bic_chosen_order_gives_the_twins_actuator_delay(tmp_path, path):
     """Order from the data (BIC over 0..4 zeros and 1..4 poles), then the
     fitted delay against ``TwinCard.path_delays()``: within 0.5 ms."""
     from rths_design.limits import CART_LIMITS
-    from rths_design.sysid.fit import scan_orders
+    from rths_design.sysid.orders import scan_orders
 
     fs, duration = 1000.0, 60.0
     config = "table" if path == "table" else "bottom"
     card = twin_card.TwinCard(config=config, fs=fs, seed=1)
-    rig = _rig.Rig(card, config, fs=fs, limits=_rig.Limits(max_overruns=10 ** 9), recorder=tmp_path / "r.rec")
+    rig = _rig.Rig(card, config, fs=fs, limits=_rig.TripLimits(max_overruns=10 ** 9), recorder=tmp_path / "r.rec")
     # 3 m/s^2 RMS keeps the inertial force well above Coulomb friction (5 N on the stage).
     cmd = blwn(duration, fs=fs, cutoff=25.0, rms_acc=3.0, highpass=1.5, seed=1,
                **({} if path == "table" else {"limits": CART_LIMITS}))
@@ -185,7 +185,7 @@ def test_several_starts_recover_an_integrator_the_linear_start_misses():
 
 
 def test_bic_identifies_the_true_order_and_delay():
-    from rths_design.sysid.fit import scan_orders
+    from rths_design.sysid.orders import scan_orders
 
     orders = [(m, n) for n in range(1, 4) for m in range(n + 1)]
     rows = scan_orders(_mass_damper_frf(0), orders, criterion="bic", delay="auto", n_starts=3)
@@ -197,7 +197,7 @@ def test_bic_identifies_the_true_order_and_delay():
 
 def test_order_selection_options_are_checked():
     from rths_design.errors import InputError
-    from rths_design.sysid.fit import RationalFit, scan_orders
+    from rths_design.sysid import RationalFit, scan_orders
 
     frf = _mass_damper_frf(0)
     with pytest.raises(InputError, match="criterion must be 'aic' or 'bic'"):

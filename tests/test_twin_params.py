@@ -11,8 +11,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rths_runtime.twin import TwinCard, TwinError, TwinParams
-from rths_runtime.twin._linalg import discretize_zoh, expm
-from rths_runtime.twin.params import MAX_VARIATION, VARIATION_WEIGHTS, assemble_mechanics
+from rths_runtime.twin.model import discretize_zoh
+from rths_runtime.twin.params import MAX_VARIATION, VARIATION_WEIGHTS
+from rths_runtime.twin.structure import assemble_mechanics
 
 
 def _undamped_hz(mass, stiff):
@@ -39,7 +40,7 @@ def test_derived_masses_match_design_figures():
     m1, m2 = p.full_floor_masses()
     assert m2 / m1 == pytest.approx(0.786, abs=5e-4)
     assert p.cart_mass == pytest.approx(0.65)
-    # (m_AMD + dm) / m1_rig, the "about 0.7" of DESIGN.md
+    # (m_AMD + dm) / m1_rig: R2's high-frequency loop gain, about 0.7 (docs/stability.md)
     assert (p.cart_mass + p.base_mass) / p.plate_mass == pytest.approx(0.72, abs=0.005)
     # independent check of the closed form: full eigenvalues from the matrices
     np.testing.assert_allclose(_undamped_hz(np.diag([m1, m2]),
@@ -143,11 +144,9 @@ def test_assembled_mechanics_locked_and_free_carts():
     assert dataclasses.replace(p, k1=500.0).k1 == 500.0
 
 
-def test_expm_and_zoh_match_scipy():
+def test_zoh_matches_scipy():
     rng = np.random.default_rng(3)
-    a = rng.standard_normal((7, 7)) * 30.0
-    np.testing.assert_allclose(expm(a), scipy.linalg.expm(a), rtol=1e-9, atol=1e-9 * np.abs(
-        scipy.linalg.expm(a)).max())
+    rng.standard_normal((7, 7))  # keeps the draws below as they were
     a = rng.standard_normal((5, 5)) - 3 * np.eye(5)
     b = rng.standard_normal((5, 2))
     ad, bd = discretize_zoh(a, b, 1e-3)

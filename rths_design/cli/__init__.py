@@ -8,18 +8,25 @@ the parsed arguments; returns an exit code or None, and a dict to print with
 Errors: anything derived from :class:`rths_design.errors.RthsError`,
 ``ValueError``, ``OSError`` or the runtime's errors is printed as one line,
 ``rths <command>: error: <message>``, with exit code 2; ``--debug`` shows the
-traceback instead.
+traceback instead (:func:`rths_runtime.cli.run_cli`, shared with
+``python -m rths_runtime``).
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
-import json
+import importlib.util
 import pkgutil
 import sys
 
-__all__ = ["main", "build_parser", "emit"]
+from rths_runtime.jsonio import dumps
+
+__all__ = ["main", "build_parser", "emit", "DESIGN_STACK"]
+
+#: Import names of the design stack (the ``design`` extra of the package); ``rths`` needs them all, the
+#: runtime (``python -m rths_runtime``) none.
+DESIGN_STACK = ("numpy", "scipy", "control", "cvxpy", "matplotlib")
 
 
 def build_parser():
@@ -58,47 +65,17 @@ def emit(args, summary: dict, text: str | None = None):
         Parsed arguments of the subcommand; JSON is printed when it has a
         true ``json`` attribute.
     summary : dict
-        Machine-readable result, printed as indented JSON on stdout; numpy
-        scalars and arrays become plain numbers and lists, complex numbers
-        ``[real, imag]``.
+        Machine-readable result, printed as indented strict JSON on stdout
+        (:func:`rths_runtime.jsonio.jsonable`: numpy scalars and arrays become
+        plain numbers and lists, complex numbers ``[real, imag]``, NaN and inf
+        ``null``).
     text : str, optional
         Human-readable result, printed otherwise (nothing when None or empty).
     """
     if getattr(args, "json", False):
-        print(json.dumps(summary, indent=2, default=_jsonable))
+        print(dumps(summary, indent=2))
     elif text:
         print(text)
-
-
-def _jsonable(obj):
-    try:
-        import numpy as np
-
-        if isinstance(obj, np.generic):
-            return obj.item()
-        if isinstance(obj, np.ndarray):
-            return obj.tolist()
-    except ImportError:  # pragma: no cover
-        pass
-    if isinstance(obj, complex):
-        return [obj.real, obj.imag]
-    raise TypeError(f"not JSON serializable: {type(obj).__name__}")
-
-
-def _user_errors():
-    from rths_design.errors import RthsError
-    errors = [RthsError, ValueError, OSError, KeyError]
-    try:
-        from rths_runtime.card import CardError
-        errors.append(CardError)
-    except ImportError:  # pragma: no cover
-        pass
-    try:
-        from rths_runtime.errors import RuntimeFault
-        errors.append(RuntimeFault)
-    except ImportError:
-        pass
-    return tuple(errors)
 
 
 def main(argv=None):
@@ -117,28 +94,19 @@ def main(argv=None):
         stderr, or raised with ``--debug``) or when no subcommand is given,
         130 when interrupted.
     """
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if not args.command:
-        parser.print_help()
-        return 2
-    try:
-        code = args.func(args)
-    except KeyboardInterrupt:
-        print(f"rths {args.command}: interrupted", file=sys.stderr)
-        return 130
-    except _user_errors() as exc:
-        if args.debug:
-            raise
-        message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        if isinstance(exc, KeyError):
-            message = f"unknown key {exc}"
-        print(f"rths {args.command}: error: {message}", file=sys.stderr)
-        return 2
-    return int(code or 0)
+    from rths_design.errors import RthsError
+    from rths_runtime.cli import run_cli
+
+    return run_cli(build_parser(), argv, "rths", (RthsError,))
 
 
 def _entry():  # console script
+    missing = [name for name in DESIGN_STACK if importlib.util.find_spec(name) is None]
+    if missing:  # a runtime-only install (the lab PC): one line, no traceback
+        print(f"rths: the design stack is not installed (missing {', '.join(missing)}): "
+              f"pip install 'rths[design]'; the runtime alone runs as python -m rths_runtime run",
+              file=sys.stderr)
+        sys.exit(2)
     sys.exit(main())
 
 

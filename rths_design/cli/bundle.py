@@ -95,11 +95,12 @@ def run(args):
     """
     import numpy as np
 
+    from rths_design.bundles import build_test_bundle
     from rths_design.errors import InputError
-    from rths_design.export import build_test_bundle, delays_from_record, trim_loop_delay
     from rths_design.io import load_record
     from rths_design.sysid.building import ShearBuilding
-    from rths_runtime.realizations import write_test_bundle
+    from rths_design.sysid.delays import delays_from_record, trim_loop_delay
+    from rths_runtime.bundle import write_test_bundle
 
     building = ShearBuilding.from_json(args.building)
     comps = parse_assignments(args.compensator, "--compensator")
@@ -127,7 +128,7 @@ def run(args):
         used = rec.metadata.get("test", {}).get("delays", {}).get("sensor", delays.get("sensor", 0.0))
         reference = None
         if args.reference:
-            from rths_runtime.realizations import ground_from_displacement
+            from rths_runtime.loops.preflight import ground_from_displacement
 
             ref = load_record(args.reference)
             for name in ("table_cmd", "floor2_acc"):
@@ -138,8 +139,10 @@ def run(args):
             table_lag = delays.get("table", delays.get("actuator", 0.0))
             ground = ground_from_displacement(ref.channels["table_cmd"], ref.fs, lag=used + table_lag)[0]
             reference = (np.asarray(ground), np.asarray(ref.channels["floor2_acc"]))
+        from rths_design.stability import realization1
+
         residual = trim_loop_delay(np.asarray(rec.channels["num_ag"]), np.asarray(rec.channels["floor2_acc"]),
-                                   rec.fs, building, reference=reference,
+                                   rec.fs, realization1(building), reference=reference,
                                    method="time" if reference is None else "frf")
         delays["sensor"] = max(0.0, used + residual)
         provenance["trim"] = {"record": str(args.trim_from), "residual": residual}

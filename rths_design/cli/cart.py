@@ -13,21 +13,12 @@ feeds the cart loop forward in ``rths run --cart`` and in Realization 2
 
 from __future__ import annotations
 
-from rths_design.cli import emit
+from rths_design.cli._common import add_output_options, finish, load_record, subcommand
 
 __all__ = ["register"]
 
 
-def register(subparsers):
-    """Add ``cart`` to the ``rths`` parser.
-
-    Parameters
-    ----------
-    subparsers : argparse._SubParsersAction
-        The ``rths`` parser's subcommand collection.
-    """
-    p = subparsers.add_parser("cart", help="identify a cart's drive from a cart-drive playback record",
-                              description=__doc__.splitlines()[0])
+def _arguments(p):
     p.add_argument("record", metavar="RECORD", help="run record of a cart-drive excitation")
     p.add_argument("--cart", type=int, default=1, choices=[1, 2], help="which cart (default 1)")
     p.add_argument("--mass", type=float, default=None, metavar="KG",
@@ -36,36 +27,19 @@ def register(subparsers):
                    help="written voltage to force, s (default 1.5 samples: the card's latch and hold)")
     p.add_argument("--sensor-delay", type=float, default=None, metavar="S",
                    help="floor accelerometer delay, s (default 4.46 ms, a 50 Hz zeta 0.7 sensor)")
-    p.add_argument("-o", "--output", required=True, metavar="CART.json", help="drive model to write")
-    p.add_argument("--json", action="store_true", help="print the model and report as JSON")
-    p.set_defaults(func=run)
+    add_output_options(p, ("CART.json", "drive model to write"), json_help="print the model and report as JSON")
 
 
-def run(args):
-    """Execute ``rths cart``.
-
-    Parameters
-    ----------
-    args : argparse.Namespace
-        Parsed options (see ``rths cart --help``).
-
-    Returns
-    -------
-    int
-        Exit code 0 (errors raise and become exit code 2 in the dispatcher).
-    """
+def _run(args):
+    """Execute ``rths cart`` on the parsed ``args``; returns the exit code 0 (errors raise)."""
     from rths_design.errors import InputError
-    from rths_design.io import load_record
     from rths_design.sysid.cart import FLOOR_ACCEL_DELAY, identify_drive
     from rths_runtime import rig
 
-    record = load_record(args.record)
     c = args.cart
     ao = f"ao{c}"
-    for name in (ao, f"cart{c}_pos"):
-        if name not in record.channels:
-            raise InputError(f"{args.record}: lacks {name!r}; give a run record with cart {c} free "
-                             f"(rths run --rig twin:bottom --excitation DRIVE)")
+    record = load_record(args.record, (ao, f"cart{c}_pos"),
+                         f"; give a run record with cart {c} free (rths run --rig twin:bottom --excitation DRIVE)")
     floor = record.channels.get(f"floor{c}_acc")
     mass = rig.CART_DESIGN_MASS if args.mass is None else args.mass
     latency = 1.5 / record.fs if args.latency is None else args.latency
@@ -75,11 +49,12 @@ def run(args):
             raise InputError(f"{name} must be a finite number {'> 0' if name == '--mass' else '>= 0'}, got {v!r}")
     m, report = identify_drive(record.channel(ao) * rig.CART_AMP_GAIN, record.channel(f"cart{c}_pos"), record.fs,
                                floor, mass=mass, latency=latency, sensor_delay=delay)
-    m.to_json(args.output)
     summary = {"output": str(args.output), "model": report, "floor_acc_used": floor is not None}
     text = (f"wrote {args.output}: force per volt {m.force_per_volt:.4g} N/V, damping {m.damping:.4g} N s/m "
             f"(back-EMF {m.back_emf:.4g}), Coulomb {m.coulomb:.3g} N, bias {m.bias:.3g} N; r^2 "
             f"{report['r2']:.4f} over {report['n_samples']} moving samples"
             + ("" if floor is not None else "; no floor accelerometer: the floor taken as fixed"))
-    emit(args, summary, text)
-    return 0
+    return finish(args, summary, text, m, args.output)
+
+
+register = subcommand("cart", __doc__, "identify a cart's drive from a cart-drive playback record", _arguments, _run)

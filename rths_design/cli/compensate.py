@@ -13,22 +13,12 @@ from __future__ import annotations
 from pathlib import Path
 
 from rths_design.cli import emit
+from rths_design.cli._common import subcommand
 
 __all__ = ["register"]
 
 
-def register(subparsers):
-    """Add ``compensate`` to the ``rths`` parser.
-
-    Parameters
-    ----------
-    subparsers : argparse._SubParsersAction
-        The object returned by ``ArgumentParser.add_subparsers`` in
-        :func:`rths_design.cli.build_parser`; the new subparser sets ``func``
-        to this command's handler.
-    """
-    p = subparsers.add_parser("compensate", help="design a compensator from a fit and export a filter bundle",
-                              description=__doc__.splitlines()[0])
+def _arguments(p):
     p.add_argument("fit", metavar="FIT.json", help="fit file (rths.fit/1)")
     p.add_argument("--fs", type=float, required=True, metavar="HZ", help="loop sample rate, Hz")
     p.add_argument("--band", type=float, nargs=2, required=True, metavar=("LO", "HI"), help="band, Hz")
@@ -54,33 +44,33 @@ def register(subparsers):
     p.add_argument("--plot", nargs="?", const="", default=None, metavar="PNG",
                    help="write a gain/phase figure (default name: the bundle's with .png)")
     p.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
-    p.set_defaults(func=_run)
 
 
 def _run(args):
     import numpy as np
 
     from rths_design.compensation import (
-        DEFAULT_MAX_HF_GAIN_DB, UNITS, band_grid, design_convex, design_inverse, discretize, load_fit,
-        plain_json, residuals, write_compensator_bundle,
+        DEFAULT_MAX_HF_GAIN_DB, UNITS, as_plant, band_grid, design_convex, design_inverse, discretize, residuals,
+        write_compensator_bundle,
     )
-    from rths_design.compensation._plant import as_plant
     from rths_design.errors import InputError
+    from rths_design.sysid.plant import DelayedPlant
+    from rths_runtime.jsonio import jsonable
 
-    fit = load_fit(args.fit, args.fit_output)
+    fit = DelayedPlant.load(args.fit, args.fit_output)
     max_hf = DEFAULT_MAX_HF_GAIN_DB if args.max_hf_gain is None else args.max_hf_gain
     band = tuple(args.band)
     common = dict(fs=args.fs, max_hf_gain_db=max_hf, hf_start=args.hf_start, target_delay=args.target_delay * 1e-3)
     if args.method == "inverse":
-        C = design_inverse(fit.G, fit.tau, band, rhp=args.rhp, **common)
+        C = design_inverse(fit.tf, fit.delay, band, rhp=args.rhp, **common)
         reference = None
     else:
-        C = design_convex(fit.G, fit.tau, band, inverse_options={"rhp": args.rhp}, **common)
+        C = design_convex(fit.tf, fit.delay, band, inverse_options={"rhp": args.rhp}, **common)
         reference = C.info.get("reference")
     D = discretize(C, args.fs, band, method=args.discretization, allow_zoh=args.allow_zoh)
-    plant = as_plant(fit.G, fit.tau)
+    plant = as_plant(fit.tf, fit.delay)
     f = band_grid(band, 200)
-    res_d = residuals(f, D.frf(f) * plant.frf(f), band, args.target_delay * 1e-3)
+    res_d = residuals(f, D.frf(f) * plant.frequency_response(f), band, args.target_delay * 1e-3)
     D.info["residuals_discrete"] = res_d.as_dict()
     signal_name = fit.input if args.apply_to == "command" else fit.output
     unit = args.unit or UNITS.get(signal_name)
@@ -92,17 +82,17 @@ def _run(args):
                   "source_record": fit.report.get("source", fit.report.get("record")),
                   "applied_to": args.apply_to}
     path = write_compensator_bundle(args.output, D, name, (signal_name, unit), provenance=provenance)
-    summary = plain_json({
+    summary = jsonable({
         "bundle": str(path), "filter": name, "signal": signal_name, "unit": unit, "fs": args.fs,
         "band_hz": list(band), "method": args.method, "discretization": args.discretization,
         "n_sections": int(D.sos.shape[0]), "max_hf_gain_db": max_hf, "hf_gain_db": C.info["hf_gain_db"],
         "residuals": C.info["residuals"], "residuals_discrete": res_d.as_dict(),
         "equivalent_delay_ms": res_d.delay_ms, "deviation": D.info["deviation"],
         "reference_inverse": reference, "rhp": C.info.get("rhp"),
-    })
+    }, nonfinite=str)
     if args.plot is not None:
         png = Path(args.plot) if args.plot else Path(args.output).with_suffix(".png")
-        _plot(png, plant, C, D, band, reference_design=(design_inverse(fit.G, fit.tau, band, rhp=args.rhp, **common)
+        _plot(png, plant, C, D, band, reference_design=(design_inverse(fit.tf, fit.delay, band, rhp=args.rhp, **common)
                                                        if args.method == "convex" and reference else None))
         summary["plot"] = str(png)
     lines = [
@@ -129,7 +119,7 @@ def _plot(png, plant, C, D, band, reference_design=None):
     from rths_design.compensation.plot import plot_compensated
 
     f = np.linspace(band[1] * 1e-3, 3 * band[1], 600)
-    P = plant.frf(f)
+    P = plant.frequency_response(f)
     curves = {"uncompensated": P}
     if reference_design is not None:
         curves["inverse"] = reference_design.frf(f) * P
@@ -138,3 +128,7 @@ def _plot(png, plant, C, D, band, reference_design=None):
     fig = plot_compensated(f, curves, band, title=f"compensated path (predicted), {D.method}")
     fig.savefig(png, dpi=110)
     plt.close(fig)
+
+
+register = subcommand("compensate", __doc__, "design a compensator from a fit and export a filter bundle",
+                      _arguments, _run)

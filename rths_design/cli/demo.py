@@ -36,7 +36,7 @@ def _ms(x):
 def _run(args):
     from pathlib import Path
 
-    from rths_design.demo import run_demo
+    from rths_design.workflows.demo import run_demo
     from rths_design.errors import InputError
 
     if args.motions is not None and not Path(args.motions).is_dir():

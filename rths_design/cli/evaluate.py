@@ -13,22 +13,12 @@ channels of both records are compared too (modal frequencies, damping, peaks).
 from __future__ import annotations
 
 from rths_design.cli import emit
+from rths_design.cli._common import subcommand
 
 __all__ = ["register"]
 
 
-def register(subparsers):
-    """Add ``evaluate`` to the ``rths`` parser.
-
-    Parameters
-    ----------
-    subparsers : argparse._SubParsersAction
-        The object returned by ``ArgumentParser.add_subparsers`` in
-        :func:`rths_design.cli.build_parser`; the new subparser sets ``func``
-        to this command's handler.
-    """
-    p = subparsers.add_parser("evaluate", help="tracking and response errors against a reference test",
-                              description=__doc__.splitlines()[0])
+def _arguments(p):
     p.add_argument("record", metavar="RECORD", help="the test's record")
     p.add_argument("--reference", required=True, metavar="RECORD", help="the reference test's record")
     p.add_argument("--channels", nargs="+", metavar="CH", default=None,
@@ -38,11 +28,10 @@ def register(subparsers):
     p.add_argument("--modes", type=int, default=None, metavar="N", help="also compare N modes of the FRFs")
     p.add_argument("--input", default=None, metavar="CH", help="FRF input channel for --modes")
     p.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
-    p.set_defaults(func=_run)
 
 
 def _modes(record, input_ch, outputs, n_modes):
-    from rths_design.sysid.frf import frf_from_record
+    from rths_design.sysid.frf_estimation import frf_from_record
     from rths_design.sysid.modal import ModalFit
 
     frf = frf_from_record(record, input_ch, outputs, method="lpm", band=(0.2, 30.0))
@@ -83,3 +72,6 @@ def _run(args):
         summary["modes"] = rows
     emit(args, summary, "\n".join(lines))
     return 0
+
+
+register = subcommand("evaluate", __doc__, "tracking and response errors against a reference test", _arguments, _run)

@@ -12,7 +12,7 @@ subcommands so others slot in beside these.
 
 from __future__ import annotations
 
-from rths_design.cli import emit
+from rths_design.cli._common import add_output_options, finish
 
 __all__ = ["register"]
 
@@ -33,12 +33,6 @@ def register(subparsers):
     _register_cart_drive(kinds)
 
 
-def _common(parser):
-    parser.add_argument("-o", "--output", required=True, metavar="FILE",
-                        help="record to write (.csv, .npz or .mat)")
-    parser.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
-
-
 def _register_blwn(kinds):
     p = kinds.add_parser("blwn", help="band-limited white noise table acceleration",
                          description="Band-limited white-noise table acceleration, written as a table "
@@ -56,7 +50,7 @@ def _register_blwn(kinds):
     p.add_argument("--taper", type=float, default=1.0, metavar="S", help="cosine taper at each end, s (default 1)")
     p.add_argument("--channel", default="table_cmd", choices=["table_cmd", "cart1_cmd", "cart2_cmd"],
                    help="what it drives: the table, or a free cart relative to its floor (default table_cmd)")
-    _common(p)
+    add_output_options(p, ("FILE", "record to write (.csv, .npz or .mat)"))
     p.set_defaults(func=_run_blwn)
 
 
@@ -69,7 +63,7 @@ def _register_cart_drive(kinds):
     p.add_argument("--rms", type=float, default=0.5, metavar="X", help="cart acceleration RMS, m/s^2 (default 0.5)")
     p.add_argument("--seed", type=int, default=0, metavar="N", help="phase seed (default 0)")
     p.add_argument("--cart", type=int, default=1, choices=[1, 2], help="which cart (default 1)")
-    _common(p)
+    add_output_options(p, ("FILE", "record to write (.csv, .npz or .mat)"))
     p.set_defaults(func=_run_cart_drive)
 
 
@@ -83,10 +77,10 @@ def _run_cart_drive(args):
     params = {"kind": "cart-drive", "duration": args.duration, "fs": args.fs, "rms_acc": args.rms, "seed": args.seed}
     path = save_record(Record(args.fs, {name: d}, {name: "m"}, {"excitation": params}), args.output)
     report = check_peaks(peaks_of(d, args.fs), CART_LIMITS)
-    emit(args, {"output": str(path), "samples": int(d.size), "channel": name, "excitation": params,
-                "feasibility": report.as_dict()},
-         f"wrote {path}: cart drive multisine {args.duration:g} s on {name}, {args.rms:g} m/s^2 RMS\n{report.text()}")
-    return 0
+    return finish(args, {"output": str(path), "samples": int(d.size), "channel": name, "excitation": params,
+                         "feasibility": report.as_dict()},
+                  f"wrote {path}: cart drive multisine {args.duration:g} s on {name}, {args.rms:g} m/s^2 RMS\n"
+                  f"{report.text()}")
 
 
 def _run_blwn(args):
@@ -107,5 +101,4 @@ def _run_blwn(args):
     summary = {"output": str(path), "samples": int(d.size), "excitation": params, "feasibility": report.as_dict()}
     text = (f"wrote {path}: BLWN {args.duration:g} s at {args.fs:g} Hz, {args.rms:g} m/s^2 RMS up to "
             f"{args.cutoff:g} Hz (seed {args.seed})\n{report.text()}")
-    emit(args, summary, text)
-    return 0
+    return finish(args, summary, text)

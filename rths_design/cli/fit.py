@@ -6,24 +6,12 @@
 
 from __future__ import annotations
 
-import json
-from pathlib import Path
-
-from rths_design.cli import emit
+from rths_design.cli._common import add_output_options, finish, load_frfs, subcommand
 
 __all__ = ["register"]
 
 
-def register(subparsers):
-    """Add ``fit`` to the ``rths`` parser.
-
-    Parameters
-    ----------
-    subparsers : argparse._SubParsersAction
-        The ``rths`` parser's subcommand collection.
-    """
-    p = subparsers.add_parser("fit", help="fit N(s)/D(s) exp(-s tau) to an FRF",
-                              description=__doc__.splitlines()[0])
+def _arguments(p):
     p.add_argument("frf", metavar="FRF.json", help="FRF written by rths frf")
     p.add_argument("--zeros", type=int, required=True, metavar="M", help="numerator degree")
     p.add_argument("--poles", type=int, required=True, metavar="N", help="denominator degree")
@@ -34,10 +22,8 @@ def register(subparsers):
     p.add_argument("--outputs", nargs="+", default=None, metavar="CH", help="outputs to fit (common poles)")
     p.add_argument("--weighting", default="variance", choices=["variance", "relative", "none"],
                    help="residual weights (default inverse variance)")
-    p.add_argument("-o", "--output", required=True, metavar="FIT.json", help="fit to write")
-    p.add_argument("--plot", metavar="FILE", default=None, help="Bode figure of data and fit")
-    p.add_argument("--json", action="store_true", help="print the fit report as JSON")
-    p.set_defaults(func=run)
+    add_output_options(p, ("FIT.json", "fit to write"), plot_help="Bode figure of data and fit",
+                       json_help="print the fit report as JSON")
 
 
 def _delay(text):
@@ -51,30 +37,16 @@ def _delay(text):
         raise InputError(f"--delay must be auto, none or seconds, got {text!r}") from exc
 
 
-def run(args):
-    """Execute ``rths fit``.
+def _run(args):
+    """Execute ``rths fit`` on the parsed ``args``; returns the exit code 0 (errors raise)."""
+    from rths_design.sysid.fit import RationalFit
+    from rths_design.sysid.plant import write_fits
 
-    Parameters
-    ----------
-    args : argparse.Namespace
-        Parsed options (see ``rths fit --help``).
-
-    Returns
-    -------
-    int
-        Exit code 0 (errors raise and become exit code 2 in the dispatcher).
-    """
-    from rths_design.sysid.fit import RationalFit, _jsonable
-    from rths_design.sysid.frf import FRF
-
-    frf = FRF.from_json(args.frf)
+    frf = load_frfs([args.frf])[0]
     fitter = RationalFit(n_zeros=args.zeros, n_poles=args.poles, band=args.band, delay=_delay(args.delay),
                          max_delay=args.max_delay, weighting=args.weighting).fit(frf, args.outputs)
     results = fitter.results_
-    if len(results) == 1:
-        results[0].to_json(args.output)
-    else:
-        Path(args.output).write_text(json.dumps({"fits": [r.to_dict() for r in results]}, indent=1))
+    write_fits(args.output, results)
     if args.plot:
         sel = frf.select(outputs=[r.output for r in results], band=results[0].band)
         import numpy as np
@@ -88,6 +60,7 @@ def run(args):
                      f"{'minimum' if r.is_minimum_phase else 'NON-minimum'} phase")
         if rep["hint"]:
             lines.append("  note: " + rep["hint"])
-    summary = {"fit": args.output, "fits": [_jsonable(r.to_dict()) for r in results]}
-    emit(args, summary, "\n".join(lines))
-    return 0
+    return finish(args, {"fit": args.output, "fits": [r.to_dict() for r in results]}, "\n".join(lines))
+
+
+register = subcommand("fit", __doc__, "fit N(s)/D(s) exp(-s tau) to an FRF", _arguments, _run)

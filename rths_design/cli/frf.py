@@ -6,21 +6,12 @@
 
 from __future__ import annotations
 
-from rths_design.cli import emit
+from rths_design.cli._common import add_output_options, finish, load_record, subcommand
 
 __all__ = ["register"]
 
 
-def register(subparsers):
-    """Add ``frf`` to the ``rths`` parser.
-
-    Parameters
-    ----------
-    subparsers : argparse._SubParsersAction
-        The ``rths`` parser's subcommand collection.
-    """
-    p = subparsers.add_parser("frf", help="estimate FRFs from one input to several outputs",
-                              description=__doc__.splitlines()[0])
+def _arguments(p):
     p.add_argument("record", metavar="RECORD", help="record file (any format rths reads)")
     p.add_argument("--input", required=True, metavar="CH", help="input channel")
     p.add_argument("--output", required=True, nargs="+", metavar="CH", help="output channel(s)")
@@ -34,27 +25,13 @@ def register(subparsers):
     p.add_argument("--period", type=int, default=None, metavar="N", help="samples per period (periodic)")
     p.add_argument("--band", type=float, nargs=2, default=None, metavar=("LO", "HI"), help="band kept, Hz")
     p.add_argument("--delay", type=float, default=0.0, metavar="S", help="known bulk delay to remove, s")
-    p.add_argument("-o", "--output-file", dest="out", required=True, metavar="FRF.json", help="FRF to write")
-    p.add_argument("--plot", metavar="FILE", default=None, help="Bode figure with coherence and error band")
-    p.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
-    p.set_defaults(func=run)
+    add_output_options(p, ("FRF.json", "FRF to write"), flags=("-o", "--output-file"), dest="out",
+                       plot_help="Bode figure with coherence and error band")
 
 
-def run(args):
-    """Execute ``rths frf``.
-
-    Parameters
-    ----------
-    args : argparse.Namespace
-        Parsed options (see ``rths frf --help``).
-
-    Returns
-    -------
-    int
-        Exit code 0 (errors raise and become exit code 2 in the dispatcher).
-    """
-    from rths_design.io import load_record
-    from rths_design.sysid.frf import frf_from_record
+def _run(args):
+    """Execute ``rths frf`` on the parsed ``args``; returns the exit code 0 (errors raise)."""
+    from rths_design.sysid.frf_estimation import frf_from_record
 
     record = load_record(args.record)
     frf = frf_from_record(record, args.input, args.output, method=args.method, estimator=args.estimator,
@@ -67,7 +44,9 @@ def run(args):
                "method": frf.method, "n_points": int(frf.freq.size),
                "band_hz": [float(frf.freq[0]), float(frf.freq[-1])], "n_averages": frf.n_averages,
                "mean_coherence": [float(c.mean()) for c in frf.coherence], "meta": frf.meta}
-    emit(args, summary, f"wrote {args.out}: {frf.n_outputs} output(s), {frf.freq.size} points "
-                        f"{frf.freq[0]:.4g}-{frf.freq[-1]:.4g} Hz, {frf.estimator}/{frf.method}, "
-                        f"n_eff {frf.n_averages:.1f}")
-    return 0
+    text = (f"wrote {args.out}: {frf.n_outputs} output(s), {frf.freq.size} points "
+            f"{frf.freq[0]:.4g}-{frf.freq[-1]:.4g} Hz, {frf.estimator}/{frf.method}, n_eff {frf.n_averages:.1f}")
+    return finish(args, summary, text)
+
+
+register = subcommand("frf", __doc__, "estimate FRFs from one input to several outputs", _arguments, _run)

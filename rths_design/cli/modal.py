@@ -9,47 +9,25 @@ picking with half-power bandwidth is printed beside them as a cross-check.
 
 from __future__ import annotations
 
-from rths_design.cli import emit
+from rths_design.cli._common import add_output_options, finish, load_frfs, subcommand
 
 __all__ = ["register"]
 
 
-def register(subparsers):
-    """Add ``modal`` to the ``rths`` parser.
-
-    Parameters
-    ----------
-    subparsers : argparse._SubParsersAction
-        The ``rths`` parser's subcommand collection.
-    """
-    p = subparsers.add_parser("modal", help="modes from the poles of FRF fits",
-                              description=__doc__.splitlines()[0])
+def _arguments(p):
     p.add_argument("frfs", nargs="+", metavar="FRF.json", help="FRFs on one input and frequency grid")
     p.add_argument("--modes", type=int, required=True, metavar="N", help="number of modes in the band")
     p.add_argument("--extra-poles", type=int, default=0, metavar="K", help="poles beyond 2 N (default 0)")
     p.add_argument("--band", type=float, nargs=2, default=None, metavar=("LO", "HI"), help="fit band, Hz")
     p.add_argument("--delay", default="none", choices=["auto", "none"], help="delay term of the fit")
-    p.add_argument("--json", action="store_true", help="print the modes as JSON")
-    p.set_defaults(func=run)
+    add_output_options(p, json_help="print the modes as JSON")
 
 
-def run(args):
-    """Execute ``rths modal``.
-
-    Parameters
-    ----------
-    args : argparse.Namespace
-        Parsed options (see ``rths modal --help``).
-
-    Returns
-    -------
-    int
-        Exit code 0 (errors raise and become exit code 2 in the dispatcher).
-    """
-    from rths_design.sysid.frf import FRF
+def _run(args):
+    """Execute ``rths modal`` on the parsed ``args``; returns the exit code 0 (errors raise)."""
     from rths_design.sysid.modal import ModalFit
 
-    frfs = [FRF.from_json(path) for path in args.frfs]
+    frfs = load_frfs(args.frfs)
     fit = ModalFit(n_modes=args.modes, n_extra_poles=args.extra_poles, band=args.band,
                    delay=None if args.delay == "none" else "auto").fit(frfs)
     rows = fit.report()
@@ -63,7 +41,9 @@ def run(args):
     rep = fit.fit_.result_.report
     lines.append(f"fit: {rep['rms_db']:.3f} dB / {rep['rms_deg']:.2f} deg RMS over "
                  f"{rep['band'][0]:.3g}-{rep['band'][1]:.3g} Hz")
-    emit(args, {"modes": rows, "outputs": outputs,
-                "fit": {k: rep[k] for k in ("rms_db", "rms_deg", "max_db", "max_deg", "delay", "band")}},
-         "\n".join(lines))
-    return 0
+    return finish(args, {"modes": rows, "outputs": outputs,
+                         "fit": {k: rep[k] for k in ("rms_db", "rms_deg", "max_db", "max_deg", "delay", "band")}},
+                  "\n".join(lines))
+
+
+register = subcommand("modal", __doc__, "modes from the poles of FRF fits", _arguments, _run)

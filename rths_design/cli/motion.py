@@ -15,6 +15,7 @@ reports (exit 0, feasible or not); with ``-o`` an infeasible scale is an error
 from __future__ import annotations
 
 from rths_design.cli import emit
+from rths_design.cli._common import add_output_options, finish
 
 __all__ = ["register", "FIT_FRACTION", "SYNTHETIC"]
 
@@ -52,8 +53,7 @@ def register(subparsers):
     p.add_argument("--seed", type=int, default=None, metavar="N", help=f"seed for '{SYNTHETIC}' (default 0)")
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help=f"length of '{SYNTHETIC}', s (default 20)")
-    p.add_argument("-o", "--output", metavar="FILE", help="record to write (.csv, .npz or .mat)")
-    p.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
+    add_output_options(p, ("FILE", "record to write (.csv, .npz or .mat)"), required=False)
     p.set_defaults(func=_run)
 
 
@@ -102,8 +102,7 @@ def _run(args):
     if args.output:
         summary["output"] = str(_write(args, motion, command, report))
         text += f"\nwrote {summary['output']}"
-    emit(args, summary, text)
-    return 0
+    return finish(args, summary, text)
 
 
 def _write(args, motion, command, report):

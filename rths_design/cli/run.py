@@ -17,52 +17,23 @@ kept and its path printed).
 
 The command is assembled in three steps so options can be added without
 touching the others: :func:`add_arguments` (the parser), :func:`prepare`
-(inputs -> a :class:`Plan`: rate, table command, metadata; each source of a
-command is one entry of :data:`COMMAND_SOURCES`) and :func:`execute` (the plan
-on the rig).
+(inputs -> a :class:`~rths_runtime.loops.command.Command`: rate, table
+command, metadata; each source of a command is one entry of
+:data:`COMMAND_SOURCES`) and :func:`execute` (the command on the rig:
+:func:`rths_runtime.cli.execute`, the same code ``python -m rths_runtime run``
+runs on the lab PC without the design stack).
 """
 
 from __future__ import annotations
 
-import sys
-from dataclasses import dataclass, field
-
 from rths_design.cli import emit
+from rths_runtime.cli import EXIT_TRIPPED, add_run_options, execute, finish
+from rths_runtime.loops.command import START_TOLERANCE, Command
 
-__all__ = ["register", "add_arguments", "prepare", "execute", "Plan", "COMMAND_SOURCES", "EXIT_TRIPPED",
+__all__ = ["register", "add_arguments", "prepare", "execute", "COMMAND_SOURCES", "EXIT_TRIPPED",
            "START_TOLERANCE"]
 # ``--bundle/--motion/--scale/--compensator/--realtime`` (whole tests, Realization 1 and 2) run through
-# rths_runtime.realizations.run_test; see docs/rths-loops.md.
-
-#: Exit code of a run stopped by an interlock (bad input is 2).
-EXIT_TRIPPED = 3
-#: m; a table command must start within this of 0 (a step is a set-point trip).
-START_TOLERANCE = 1e-5
-
-
-@dataclass
-class Plan:
-    """What to play.
-
-    Parameters
-    ----------
-    fs : float
-        Loop rate, Hz.
-    table_cmd : list of float
-        Table displacement command, m, one value per sample.
-    metadata : dict, optional
-        Copied into the run record's header (where the command came from).
-    cart_cmd : list of float, optional
-        Position command of cart ``cart`` relative to its floor, m.
-    cart : int
-        The cart ``cart_cmd`` drives.
-    """
-
-    fs: float
-    table_cmd: object
-    metadata: dict = field(default_factory=dict)
-    cart_cmd: object = None
-    cart: int = 1
+# rths_runtime.loops.run_test; see docs/rths-loops.md.
 
 
 def register(subparsers):
@@ -89,23 +60,11 @@ def add_arguments(p):
     p : argparse.ArgumentParser
         The ``run`` subcommand's parser.
     """
-    p.add_argument("--rig", required=True, metavar="SPEC",
-                   help="twin:CONFIG or quanser[:CONFIG[:ID]], CONFIG one of table, full, top, bottom")
     p.add_argument("--excitation", metavar="FILE", help="record with a table_cmd channel (m) to play")
-    p.add_argument("-o", "--output", required=True, metavar="RECORD", help="run record to write")
-    p.add_argument("--seed", type=int, default=0, metavar="N", help="twin's random seed (default 0)")
-    p.add_argument("--paced", action="store_true", help="twin: pace the loop to the wall clock")
-    p.add_argument("--status", action="store_true", help="print a live status line on stderr")
-    p.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
-    p.add_argument("--bundle", metavar="BUNDLE.json", help="whole-test bundle (rths bundle): run Realization 1 or 2")
     p.add_argument("--motion", metavar="FILE", help="with --bundle: ground motion (AT2/two-column) or a record "
                                                    "with a table_cmd channel")
     p.add_argument("--scale", type=float, default=1.0, metavar="X", help="scale of the motion (default 1)")
-    p.add_argument("--compensator", action="append", default=[], metavar="COMP.json",
-                   help="playback: compensator filter bundle for the table or the cart command (repeatable)")
-    p.add_argument("--cart", metavar="CART.json", help="playback: identified cart drive (rths cart) for the cart "
-                                                      "loop's feed-forward")
-    p.add_argument("--realtime", action="store_true", help="ask for real-time priority during the loop")
+    add_run_options(p)
 
 
 def _from_excitation(args):
@@ -146,7 +105,7 @@ def _from_excitation(args):
     n = max(len(c) for c in commands.values())
     meta = {"excitation": {"path": str(args.excitation), "metadata": record.metadata,
                            "peaks": peaks if carts else peaks["table_cmd"]}}
-    plan = Plan(record.fs, commands.get("table_cmd", [0.0] * n), meta)
+    plan = Command(record.fs, commands.get("table_cmd", [0.0] * n), meta, source=args.excitation)
     if carts:
         plan.cart, plan.cart_cmd = carts[0], commands[f"cart{carts[0]}_cmd"]
     return plan
@@ -158,7 +117,7 @@ def _from_motion(args):
     import numpy as np
 
     from rths_design.errors import InputError
-    from rths_runtime.realizations import load_test_bundle
+    from rths_runtime.bundle import load_test_bundle
 
     if not getattr(args, "bundle", None):
         raise InputError("--motion needs --bundle (the test to run)")
@@ -167,7 +126,7 @@ def _from_motion(args):
     bundle = load_test_bundle(args.bundle)
     cmd = _motion_command(args.motion, bundle.fs) * args.scale
     meta = {"motion": {"path": str(args.motion), "scale": args.scale}, "bundle": str(args.bundle)}
-    return Plan(bundle.fs, np.asarray(cmd, dtype=float).tolist(), meta)
+    return Command(bundle.fs, np.asarray(cmd, dtype=float).tolist(), meta, source=args.motion)
 
 
 def _motion_command(path, fs):
@@ -187,12 +146,12 @@ def _motion_command(path, fs):
     return motion_to_table_command(load_ground_motion(path), fs=fs).displacement
 
 
-#: Option name -> function(args) -> Plan; exactly one source must be given.
+#: Option name -> function(args) -> Command; exactly one source must be given.
 COMMAND_SOURCES = {"excitation": _from_excitation, "motion": _from_motion}
 
 
 def prepare(args):
-    """Turn the parsed options into a :class:`Plan` (bad input raises ``InputError``).
+    """Turn the parsed options into a command to play (bad input raises ``InputError``).
 
     Parameters
     ----------
@@ -201,7 +160,7 @@ def prepare(args):
 
     Returns
     -------
-    Plan
+    rths_runtime.loops.command.Command
         From the one command source given (:data:`COMMAND_SOURCES`).
     """
     from rths_design.errors import InputError
@@ -213,129 +172,5 @@ def prepare(args):
     return COMMAND_SOURCES[given[0]](args)
 
 
-def execute(plan, args):
-    """Play ``plan`` on the rig named by ``args.rig``.
-
-    Parameters
-    ----------
-    plan : Plan
-        Rate, table command and metadata (from :func:`prepare`).
-    args : argparse.Namespace
-        Parsed options: ``rig``, ``output``, ``seed``, ``paced``, ``status``.
-
-    Returns
-    -------
-    dict
-        The summary of :func:`rths_runtime.rths.run_playback` (``tripped`` and
-        ``reason`` say whether an interlock stopped the run).
-    """
-    from rths_runtime.rths import open_rig, run_playback
-
-    if getattr(args, "bundle", None):
-        return _execute_test(plan, args)
-    metadata = dict(plan.metadata, command_line={"rig": args.rig, "seed": args.seed, "paced": args.paced})
-    applied = []
-    for path in getattr(args, "compensator", None) or []:
-        applied.append(_apply_compensator(plan, path))
-    if applied:
-        metadata["compensator"] = applied[0] if len(applied) == 1 else applied
-    cart_ff = None
-    if getattr(args, "cart", None):
-        cart_ff, metadata["cart_drive"] = _cart_feedforward(plan, args.cart)
-    rig = open_rig(args.rig, fs=plan.fs, seed=args.seed, paced=args.paced, recorder=args.output,
-                   metadata=metadata)
-    if plan.cart_cmd is not None and plan.cart not in rig.carts:
-        rig.card.close()
-        from rths_design.errors import InputError
-
-        raise InputError(f"{args.excitation}: cart{plan.cart}_cmd needs cart {plan.cart} free; configuration "
-                         f"{rig.config!r} has {'cart ' + str(list(rig.carts)) if rig.carts else 'no free cart'} "
-                         f"(cart 1 is free in 'bottom')")
-    status = (lambda line: print(line, file=sys.stderr)) if args.status else None
-    try:
-        return run_playback(rig, plan.table_cmd, status=status, cart_cmd=plan.cart_cmd, cart=plan.cart,
-                            cart_ff=cart_ff)
-    finally:
-        rig.card.close()
-
-
-def _apply_compensator(plan, path):
-    """Filter the plan's table or cart command through the bundle's matching filter; what was done."""
-    from rths_design.errors import InputError
-    from rths_runtime.bundle import load_bundle
-
-    comp = load_bundle(path, fs=plan.fs)
-    c = plan.cart
-    for name, target in (("table", "table"), ("table_pos", "table"), (f"cart{c}", "cart"), (f"cart{c}_pos", "cart")):
-        if name in comp.filters:
-            break
-    else:
-        if len(comp.filters) != 1:
-            raise InputError(f"{path}: no filter named table, table_pos, cart{c} or cart{c}_pos among "
-                             f"{sorted(comp.filters)}")
-        name = next(iter(comp.filters))
-        if plan.cart_cmd is not None and any(plan.table_cmd):
-            raise InputError(f"{path}: its one filter {name!r} could serve the table or cart {c}; name it "
-                             f"table_pos or cart{c}_pos")
-        target = "cart" if plan.cart_cmd is not None else "table"
-    if target == "cart":
-        if plan.cart_cmd is None:
-            raise InputError(f"{path}: its filter {name!r} is for cart {c}, but the excitation has no cart{c}_cmd")
-        plan.cart_cmd = comp.make_filter(name).run(plan.cart_cmd)
-    else:
-        plan.table_cmd = comp.make_filter(name).run(plan.table_cmd)
-    return {"path": str(path), "filter": name, "command": target}
-
-
-def _cart_feedforward(plan, path):
-    """The cart loop's feed-forward from an identified drive (``rths cart``), and its description."""
-    from rths_design.errors import InputError
-    from rths_design.sysid.cart import CartDriveModel
-    from rths_runtime.rths import CartFeedForward
-
-    if plan.cart_cmd is None:
-        raise InputError(f"--cart {path}: the excitation has no cart command (cart1_cmd or cart2_cmd) to feed forward")
-    drive = CartDriveModel.from_json(path)
-    ff = CartFeedForward(drive.mass, drive.force_per_volt, drive.damping, drive.coulomb, plan.fs)
-    return ff, {"path": str(path), "mass": drive.mass, "force_per_volt": drive.force_per_volt,
-                "damping": drive.damping, "coulomb": drive.coulomb}
-
-
-def _execute_test(plan, args):
-    """Run the whole test of ``args.bundle`` with the plan's ground motion."""
-    from rths_runtime.realizations import load_test_bundle, open_test_rig, run_test
-
-    bundle = load_test_bundle(args.bundle)
-    if abs(plan.fs - bundle.fs) > 1e-9 * bundle.fs:
-        from rths_design.errors import InputError
-
-        raise InputError(f"the command is at {plan.fs:g} Hz, the bundle {args.bundle} runs at {bundle.fs:g} Hz")
-    metadata = dict(plan.metadata, command_line={"rig": args.rig, "seed": args.seed, "paced": args.paced})
-    rig = open_test_rig(args.rig, bundle, seed=args.seed, paced=args.paced, metadata=metadata)
-    status = (lambda line: print(line, file=sys.stderr)) if args.status else None
-    try:
-        summary = run_test(rig, bundle, plan.table_cmd, recorder=args.output, status=status,
-                           realtime=getattr(args, "realtime", False))
-    finally:
-        rig.card.close()
-    summary.setdefault("max_tracking_error", float("nan"))
-    return summary
-
-
 def _run(args):
-    plan = prepare(args)
-    summary = execute(plan, args)
-    peaks = summary.get("peaks", {})
-    tracking = summary["max_tracking_error"]
-    text = (f"{summary['samples']} samples ({summary['duration']:.3f} s) on {args.rig}, record {summary['record']}\n"
-            f"peak table position {1e3 * peaks.get('table_pos', 0.0):.2f} mm"
-            + (f", tracking error {1e3 * tracking:.3f} mm" if tracking == tracking else "")
-            + f", overruns {summary['overruns']}")
-    if "realization" in summary:
-        text += f", Realization {summary['realization']}"
-    emit(args, summary, text)
-    if summary.get("tripped"):
-        print(f"rths run: interlock tripped: {summary['reason']}; record kept in {summary['record']}",
-              file=sys.stderr)
-        return EXIT_TRIPPED
-    return 0
+    return finish(args, execute(prepare(args), args), "rths run", emit)

@@ -2,7 +2,8 @@
 verification and export to the runtime's filter bundle.
 
 Start from a fitted plant ``G(s) exp(-s tau)`` (a control.TransferFunction and
-a delay in s, or a fit file through :func:`load_fit`):
+a delay in s, e.g. the ``tf`` and ``delay`` of a fit file read by
+:meth:`rths_design.sysid.plant.DelayedPlant.load`):
 
 >>> import control as ct
 >>> from rths_design.compensation import design_inverse, discretize
@@ -15,32 +16,28 @@ True
 See ``docs/compensation.md``.
 """
 
-from rths_design.compensation._plant import Plant, as_plant, check_band
 from rths_design.compensation.convex import design_convex, design_convex_discrete, kautz_poles, laguerre_poles
 from rths_design.compensation.discretize import METHODS, DiscreteCompensator, deviation, discretize
-from rths_design.compensation.export import (
-    compensator_bundle, filter_entry, plain_json, write_compensator_bundle,
-)
-from rths_design.compensation.fitio import UNITS, FittedPlant, load_fit
+from rths_design.compensation.export import UNITS, compensator_bundle, filter_entry, write_compensator_bundle
 from rths_design.compensation.interactive import PoleZeroEditor, auto_place
 from rths_design.compensation.inverse import (
     DEFAULT_MAX_HF_GAIN_DB, check_gain_bound, compensated_frf, delay_compensator, design_inverse, far_poles,
     minimum_phase_inverse,
 )
+from rths_design.compensation.plant import as_plant, check_band
 from rths_design.compensation.plot import plot_compensated
 from rths_design.compensation.verify import (
-    Compensator, Residuals, band_grid, estimate_frf, hf_gain, measured_compensated_frf, residuals,
+    Compensator, Residuals, band_grid, hf_gain, measured_compensated_frf, residuals,
 )
 
 __all__ = [
-    "Plant", "as_plant", "check_band",
+    "as_plant", "check_band",
     "design_inverse", "minimum_phase_inverse", "delay_compensator", "far_poles", "compensated_frf",
     "check_gain_bound", "DEFAULT_MAX_HF_GAIN_DB",
     "design_convex", "design_convex_discrete", "laguerre_poles", "kautz_poles",
     "discretize", "deviation", "DiscreteCompensator", "METHODS",
-    "Compensator", "Residuals", "residuals", "band_grid", "hf_gain", "estimate_frf", "measured_compensated_frf",
+    "Compensator", "Residuals", "residuals", "band_grid", "hf_gain", "measured_compensated_frf",
     "PoleZeroEditor", "auto_place",
-    "filter_entry", "compensator_bundle", "write_compensator_bundle", "plain_json",
-    "load_fit", "FittedPlant", "UNITS",
+    "filter_entry", "compensator_bundle", "write_compensator_bundle", "UNITS",
     "plot_compensated",
 ]

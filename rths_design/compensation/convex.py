@@ -1,7 +1,7 @@
 """Convex optimal compensators (cvxpy): fixed poles, free numerator.
 
 With the poles fixed, ``C(s) = c (sI - A)^-1 B + d`` (``A, B`` a fixed real
-realization of the poles, :func:`_plant.cascade_realization`) is linear in
+realization of the poles, :func:`~rths_design.compensation.plant.cascade_realization`) is linear in
 ``x = (c, d)``, and so is the compensated response ``C(jw) P(jw)``.  The design
 problem is then a second-order cone program:
 
@@ -30,13 +30,12 @@ import cvxpy as cp
 import numpy as np
 from scipy import signal
 
-from rths_design.compensation._plant import (
-    as_plant, cascade_realization, check_band, real_poly_roots, ss_zpk,
-)
+from rths_design.compensation.plant import as_plant, cascade_realization, check_band, ss_zpk
 from rths_design.compensation.discretize import DiscreteCompensator
 from rths_design.compensation.inverse import DEFAULT_MAX_HF_GAIN_DB, design_inverse
 from rths_design.compensation.verify import Compensator, band_grid, hf_gain, hf_grid, residuals
 from rths_design.errors import InputError
+from rths_design.sysid.plant import real_poly_roots
 
 __all__ = ["design_convex", "design_convex_discrete", "laguerre_poles", "kautz_poles"]
 
@@ -95,7 +94,7 @@ def kautz_poles(fn_hz, zeta, n_pairs):
 def _band_data(plant, band, frf, n_band):
     if frf is None:
         f = band_grid(band, n_band)
-        return f, plant.frf(f)
+        return f, plant.frequency_response(f)
     f_m, H_m = (np.asarray(a) for a in frf)
     if f_m.shape != H_m.shape or f_m.ndim != 1:
         raise InputError(f"frf must be two 1-D arrays (f_hz, H) of equal length, got {f_m.shape}, {H_m.shape}")
@@ -412,7 +411,7 @@ def design_convex_discrete(G, tau, band, fs, *, poles=None, n_taps=None, max_hf_
         f_path = hf_grid(path_start, 0.5 * fs, n_hf)
         family = [plant] if path_plants is None else [
             as_plant(*q) if isinstance(q, tuple) else as_plant(q, 0.0) for q in path_plants]
-        rows = [basis(f_path) * q.frf(f_path)[:, None] / g_path for q in family]
+        rows = [basis(f_path) * q.frequency_response(f_path)[:, None] / g_path for q in family]
         M_hf = np.vstack(rows + ([M_hf / bound] if bound is not None else []))
     dc_row = (np.ones(n_taps) / np.sum(a)) * plant.dc_gain if dc_gain else None
     scale = 1.0 / np.maximum(np.linalg.norm(np.vstack([M_band, M_hf]), axis=0), 1e-300)
@@ -425,7 +424,7 @@ def design_convex_discrete(G, tau, band, fs, *, poles=None, n_taps=None, max_hf_
 
     def path_gain(D):
         f = hf_grid(path_start, 0.5 * fs, 2000)
-        h = np.max([np.abs(D.frf(f) * q.frf(f)) for q in family], axis=0)
+        h = np.max([np.abs(D.frf(f) * q.frequency_response(f)) for q in family], axis=0)
         k = int(np.argmax(h))
         return float(h[k]), float(f[k])
 

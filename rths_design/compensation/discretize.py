@@ -29,9 +29,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import signal
 
-from rths_design.compensation._plant import cascade_realization, real_poly_roots, ss_zpk, zpk_eval
+from rths_design.compensation.plant import cascade_realization, ss_zpk
 from rths_design.compensation.verify import band_grid
 from rths_design.errors import InputError
+from rths_design.sysid.plant import real_poly_roots, zpk_eval
 
 __all__ = ["METHODS", "DiscreteCompensator", "discretize", "deviation"]
 

@@ -3,51 +3,26 @@
 A compensator becomes one entry of the bundle's ``filters`` table: its
 sections (``scipy.signal.sosfilt`` convention), the input and output signal
 names and SI units, and provenance (fit, source record, band, design facts,
-predicted residuals, discretization deviation).  The bundle's sample rate is
-the compensator's; the runtime refuses it in a loop running at another rate.
+predicted residuals, discretization deviation), made strict JSON by
+:func:`rths_runtime.jsonio.jsonable` with non-finite numbers spelled ``"inf"``,
+``"-inf"`` and ``"nan"`` (a biproper compensator's gain peak is at infinity).
+The bundle's sample rate is the compensator's; the runtime refuses it in a
+loop running at another rate.
 """
 
 from __future__ import annotations
 
-import math
-
-import numpy as np
-
 from rths_design.errors import InputError
 from rths_runtime.bundle import filter_bundle, write_bundle
+from rths_runtime.jsonio import jsonable
 
-__all__ = ["plain_json", "filter_entry", "compensator_bundle", "write_compensator_bundle"]
+__all__ = ["UNITS", "filter_entry", "compensator_bundle", "write_compensator_bundle"]
 
-
-def plain_json(obj):
-    """``obj`` with numpy values made plain and non-finite floats spelled as strings ("inf", "nan").
-
-    Parameters
-    ----------
-    obj : object
-        A value made of dicts, lists, tuples, numpy arrays and scalars, and
-        Python scalars, nested to any depth.
-
-    Returns
-    -------
-    object
-        The same structure that :func:`json.dumps` accepts without extensions:
-        dict keys made ``str``, tuples and arrays made lists, numpy scalars made
-        Python scalars, complex values made ``[real, imag]`` pairs, and
-        ``inf``, ``-inf`` and ``nan`` made the strings ``"inf"``, ``"-inf"``
-        and ``"nan"``.  Other objects are returned unchanged.
-    """
-    if isinstance(obj, dict):
-        return {str(k): plain_json(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple, np.ndarray)):
-        return [plain_json(v) for v in (obj.tolist() if isinstance(obj, np.ndarray) else obj)]
-    if isinstance(obj, (complex, np.complexfloating)):
-        return [plain_json(float(obj.real)), plain_json(float(obj.imag))]
-    if isinstance(obj, np.generic):
-        obj = obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return str(obj)
-    return obj
+#: SI units of the project's channel names (docs/architecture.md, "Channel names in records").
+UNITS = {
+    "table_cmd": "m", "table_pos": "m", "cart1_cmd": "m", "cart1_pos": "m", "cart2_cmd": "m", "cart2_pos": "m",
+    "table_acc": "m/s^2", "floor1_acc": "m/s^2", "floor2_acc": "m/s^2",
+}
 
 
 def filter_entry(D, input_signal, output_signal=None, provenance=None):
@@ -74,8 +49,8 @@ def filter_entry(D, input_signal, output_signal=None, provenance=None):
     for what, sig in (("input", input_signal), ("output", output_signal)):
         if len(sig) != 2 or not all(isinstance(v, str) and v for v in sig):
             raise InputError(f"{what} signal must be (name, unit) strings, got {sig!r}")
-    prov = {"design": plain_json(D.info)}
-    prov.update(plain_json(provenance or {}))
+    prov = {"design": jsonable(D.info, nonfinite=str)}
+    prov.update(jsonable(provenance or {}, nonfinite=str))
     return {
         "sos": D.sos_list(),
         "input": {"name": input_signal[0], "unit": input_signal[1]},
@@ -103,7 +78,7 @@ def compensator_bundle(filters, fs, provenance=None):
     """
     if not filters:
         raise InputError("a bundle needs at least one filter")
-    return filter_bundle(float(fs), filters, plain_json(provenance or {}))
+    return filter_bundle(float(fs), filters, jsonable(provenance or {}, nonfinite=str))
 
 
 def write_compensator_bundle(path, D, name, input_signal, output_signal=None, provenance=None):

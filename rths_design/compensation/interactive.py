@@ -24,10 +24,11 @@ import math
 import numpy as np
 from scipy import optimize
 
-from rths_design.compensation._plant import as_plant, check_band, zpk_eval
+from rths_design.compensation.plant import as_plant, check_band
 from rths_design.compensation.inverse import DEFAULT_MAX_HF_GAIN_DB, check_gain_bound, design_inverse
 from rths_design.compensation.verify import Compensator, band_grid, hf_grid, residuals
 from rths_design.errors import InputError
+from rths_design.sysid.plant import zpk_eval
 
 __all__ = ["placement_of_root", "roots_of_placements", "PoleZeroEditor", "auto_place"]
 
@@ -173,13 +174,13 @@ class PoleZeroEditor:
             of the current placements (dimensionless: 1 is perfect tracking).
         """
         f = self.f if f_hz is None else np.asarray(f_hz, float)
-        return f, self.compensator().frf(f) * self.plant.frf(f)
+        return f, self.compensator().frf(f) * self.plant.frequency_response(f)
 
     def report(self):
         """Residuals over the band and the high-frequency gain (dict)."""
         C = self.compensator()
         f = band_grid(self.band, 200)
-        out = {"model": residuals(f, C.frf(f) * self.plant.frf(f), self.band).as_dict()}
+        out = {"model": residuals(f, C.frf(f) * self.plant.frequency_response(f), self.band).as_dict()}
         if self.frf_measured is not None:
             fm, Hm = self.frf_measured
             out["measured"] = residuals(fm, C.frf(fm) * Hm, self.band).as_dict()
@@ -208,7 +209,7 @@ class PoleZeroEditor:
         from rths_design.compensation.plot import plot_compensated
 
         f, H = self.response()
-        curves = {"uncompensated": self.plant.frf(f), "compensated (model)": H}
+        curves = {"uncompensated": self.plant.frequency_response(f), "compensated (model)": H}
         if self.frf_measured is not None:
             fm, Hm = self.frf_measured
             keep = (fm > 0) & (fm <= f[-1])
@@ -338,7 +339,7 @@ def auto_place(G, tau, band, *, start=None, max_hf_gain_db=DEFAULT_MAX_HF_GAIN_D
     editor = PoleZeroEditor(G, tau, band, start, max_hf_gain_db=max_hf_gain_db, hf_start=hf_start)
     C0 = editor.compensator()
     f = band_grid((lo, hi), n_band)
-    P = editor.plant.frf(f)
+    P = editor.plant.frequency_response(f)
     wts = np.ones_like(f) if weight is None else np.asarray(weight(f), float)
     radii = np.abs(np.concatenate([C0.p, C0.z]))
     f_hf = hf_grid(hf_start, 100 * radii.max() / (2 * np.pi), n_hf)

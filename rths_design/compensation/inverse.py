@@ -35,9 +35,10 @@ import math
 
 import numpy as np
 
-from rths_design.compensation._plant import as_plant, check_band, real_poly_roots
+from rths_design.compensation.plant import as_plant, check_band
 from rths_design.compensation.verify import Compensator, band_grid, hf_gain, residuals
 from rths_design.errors import InputError
+from rths_design.sysid.plant import real_poly_roots
 
 __all__ = [
     "DEFAULT_MAX_HF_GAIN_DB",
@@ -61,8 +62,8 @@ def minimum_phase_inverse(plant, rhp="reflect"):
 
     Parameters
     ----------
-    plant : Plant
-        Checked plant (see :func:`rths_design.compensation._plant.as_plant`).
+    plant : DelayedPlant
+        Checked plant (see :func:`rths_design.compensation.plant.as_plant`).
     rhp : {"reflect", "zpetc"}
         Treatment of right-half-plane zeros (see the module notes).
 
@@ -78,19 +79,20 @@ def minimum_phase_inverse(plant, rhp="reflect"):
     """
     if rhp not in RHP_METHODS:
         raise InputError(f"rhp must be one of {', '.join(RHP_METHODS)}, got {rhp!r}")
-    zl = plant.z[plant.z.real < 0]
-    zr = plant.z[plant.z.real > 0]
+    pz, pp, pk = plant.zpk
+    zl = pz[pz.real < 0]
+    zr = pz[pz.real > 0]
     sign = (-1.0) ** zr.size
     mirrored = -np.conj(zr)
     if rhp == "reflect":
         p = np.concatenate([zl, mirrored])
-        z = plant.p.copy()
-        k = 1.0 / (plant.k * sign)
+        z = pp.copy()
+        k = 1.0 / (pk * sign)
         lag = float(np.sum(2.0 * np.real(1.0 / zr))) if zr.size else 0.0
     else:
         p = zl.copy()
-        z = np.concatenate([plant.p, mirrored])
-        k = sign / (plant.k * float(np.prod(np.abs(zr) ** 2)))
+        z = np.concatenate([pp, mirrored])
+        k = sign / (pk * float(np.prod(np.abs(zr) ** 2)))
         lag = 0.0
     return z, p, float(np.real(k)), lag
 
@@ -162,7 +164,7 @@ def compensated_frf(C, plant, f_hz, frf=None):
     ----------
     C : Compensator or DiscreteCompensator
         The compensator.
-    plant : Plant
+    plant : DelayedPlant
         Checked plant (model ``G(jw) exp(-jw tau)``).
     f_hz : array_like
         Frequencies, Hz.
@@ -173,7 +175,7 @@ def compensated_frf(C, plant, f_hz, frf=None):
     -------
     ndarray of complex
     """
-    P = plant.frf(f_hz) if frf is None else np.asarray(frf, complex)
+    P = plant.frequency_response(f_hz) if frf is None else np.asarray(frf, complex)
     return C.frf(f_hz) * P
 
 
@@ -291,7 +293,7 @@ def design_inverse(G, tau, band, *, fs=None, max_hf_gain_db=DEFAULT_MAX_HF_GAIN_
             raise InputError(f"prediction_order must be an integer 1-6, got {prediction_order!r}")
         orders = [int(prediction_order)]
     core = minimum_phase_inverse(plant, rhp)
-    T = plant.tau + core[3] - float(target_delay)
+    T = plant.delay + core[3] - float(target_delay)
     f_top = 0.25 * fs if fs is not None else 50.0 * hi
     if pole_radius_hz is not None:
         radii = [float(pole_radius_hz)]
@@ -300,7 +302,7 @@ def design_inverse(G, tau, band, *, fs=None, max_hf_gain_db=DEFAULT_MAX_HF_GAIN_
     else:
         radii = list(np.geomspace(1.5 * hi, max(f_top, 2.0 * hi), 48))
     f = band_grid((lo, hi), n_band)
-    P = plant.frf(f)
+    P = plant.frequency_response(f)
     target = np.exp(-2j * np.pi * f * target_delay)
     best, lowest_gain = None, math.inf
     for m in orders:
@@ -324,10 +326,10 @@ def design_inverse(G, tau, band, *, fs=None, max_hf_gain_db=DEFAULT_MAX_HF_GAIN_
     C.method = "inverse"
     g_db, f_at = check_gain_bound(C, max_hf_gain_db, hf_start, what="inverse")
     res = residuals(f, C.frf(f) * P, (lo, hi), target_delay)
-    zr = plant.z[plant.z.real > 0]
+    zr = plant.zpk[0][plant.zpk[0].real > 0]
     C.info = {
         "band_hz": [lo, hi],
-        "plant_delay_s": plant.tau,
+        "plant_delay_s": plant.delay,
         "rhp": (rhp if zr.size else "none (minimum phase)"),
         "rhp_zeros_rad_s": [[float(v.real), float(v.imag)] for v in zr],
         "allpass_lag_s": core[3],

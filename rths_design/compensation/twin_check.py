@@ -8,7 +8,7 @@ table and floor accelerometers):
    (``rths_design.sysid.fit``);
 2. a compensator designed from the fit (convex optimum by default, the
    analytic inverse alongside), discretized (Tustin) and loaded into the
-   runtime's :class:`~rths_runtime.filters.SosFilter` through a sealed bundle;
+   runtime's :class:`~rths_runtime.dsp.SosFilter` through a sealed bundle;
 3. a verification run with a *new* excitation: actuator compensators filter
    the command sample by sample before it is written to the rig; sensor
    compensators filter the sensor stream sample by sample; the compensated
@@ -23,7 +23,6 @@ Run ``python -m rths_design.compensation.twin_check [--variation 0.1] [--seed N]
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import tempfile
 from pathlib import Path
@@ -34,8 +33,10 @@ from rths_design.compensation.convex import design_convex
 from rths_design.compensation.discretize import discretize
 from rths_design.compensation.export import write_compensator_bundle
 from rths_design.compensation.inverse import design_inverse
-from rths_design.compensation.verify import estimate_frf, residuals
+from rths_design.compensation.verify import residuals
 from rths_design.errors import InputError
+from rths_design.sysid.frf_estimation import estimate_frf
+from rths_runtime.jsonio import write_json
 
 __all__ = ["CHANNELS", "record_run", "check_twin", "plot_results", "main"]
 
@@ -89,7 +90,7 @@ def record_run(config, table_cmd, cart_cmd=None, *, seed=0, variation=0.0, table
     cart_drive : rths_design.sysid.cart.CartDriveModel, optional
         Identified cart drive: the cart's position loop then gets the
         model-based feed-forward of the written reference
-        (:class:`rths_runtime.rths.CartFeedForward`), so the PD loop only
+        (:class:`rths_runtime.loops.CartFeedForward`), so the PD loop only
         corrects what the model misses.
 
     Returns
@@ -103,7 +104,7 @@ def record_run(config, table_cmd, cart_cmd=None, *, seed=0, variation=0.0, table
 
     card = TwinCard(config=config, fs=FS, seed=seed, variation=variation)
     # unpaced simulation on a shared machine: wall-clock overruns say nothing about the physics
-    rig = rig_mod.Rig(card, config, fs=FS, limits=rig_mod.Limits(max_overruns=10**9))
+    rig = rig_mod.Rig(card, config, fs=FS, limits=rig_mod.TripLimits(max_overruns=10**9))
     n = table_cmd.size
     cart = {"bottom": 1}.get(config)
     keys = ["table_pos", "table_acc", "floor1_acc", "floor2_acc", "cart1_pos", "cart2_pos",
@@ -111,7 +112,7 @@ def record_run(config, table_cmd, cart_cmd=None, *, seed=0, variation=0.0, table
     out = {k: np.zeros(n) for k in keys}
     ff_cart = None
     if cart_drive is not None:
-        from rths_runtime.rths import CartFeedForward
+        from rths_runtime.loops import CartFeedForward
 
         ff_cart = CartFeedForward(cart_drive.mass, cart_drive.force_per_volt, cart_drive.damping,
                                   cart_drive.coulomb, FS)
@@ -172,7 +173,7 @@ def _pair(channel, run, table_cmd, cart_cmd):
 
 def _fit(u, y, orders, band=FIT_BAND):
     from rths_design.sysid.fit import fit_frf
-    from rths_design.sysid.frf import estimate_frf as sysid_frf
+    from rths_design.sysid.frf_estimation import estimate_frf as sysid_frf
 
     frf = sysid_frf(u, y, FS, nperseg=4000, band=band)
     fit = fit_frf(frf, orders[0], orders[1], delay="auto", band=band)
@@ -201,7 +202,9 @@ def check_twin(*, variation=0.0, seed=0, duration=30.0, max_hf_gain_db=12.0, cha
     Returns
     -------
     dict
-        channel -> ``uncompensated`` and ``compensated`` residual dicts
+        channel -> ``fit`` (the fitted ``G(s) exp(-s tau)`` the compensators
+        were designed from, a :class:`~rths_design.sysid.plant.DelayedPlant`),
+        ``uncompensated`` and ``compensated`` residual dicts
         (measured), ``predicted`` (from the fit), ``same_frf`` (convex and
         analytic inverse under the same bound, both applied to the
         identification run's measured FRF; the inverse's entry is its error
@@ -241,7 +244,8 @@ def check_twin(*, variation=0.0, seed=0, duration=30.0, max_hf_gain_db=12.0, cha
                     sensor_delay[ch] = float(-np.angle(fit.frequency_response(np.array([0.5]))[0]) / (2 * np.pi * 0.5))
                 C = design_convex(fit.tf, fit.delay, BAND, fs=FS, max_hf_gain_db=bound)
                 # both designs on the same measured FRF (the identification run's)
-                f_id, H_id, _ = estimate_frf(u, y, FS, nperseg=4000)
+                frf_id = estimate_frf(u, y, FS, nperseg=4000)
+                f_id, H_id = frf_id.freq, frf_id.response[0]
                 inv = {"convex_on_measured": residuals(f_id, C.frf(f_id) * H_id, MEASURE_BAND).as_dict(),
                        "f": f_id, "H_id": H_id, "C_convex": C}
                 # the convex design made on that measured FRF itself (same poles and bound as the inverse)
@@ -272,10 +276,11 @@ def check_twin(*, variation=0.0, seed=0, duration=30.0, max_hf_gain_db=12.0, cha
                     f_sensor.reset()
                     y_co = np.array(f_sensor.run(y_un.tolist()))
                     u_co = u_un
-                f, H_un, _ = estimate_frf(u_un, y_un, FS, nperseg=4000)
-                _, H_co, coh = estimate_frf(u_co, y_co, FS, nperseg=4000)
+                un, co = estimate_frf(u_un, y_un, FS, nperseg=4000), estimate_frf(u_co, y_co, FS, nperseg=4000)
+                f, H_un, H_co, coh = un.freq, un.response[0], co.response[0], co.coherence[0]
                 results[ch] = {
                     "run": run,
+                    "fit": fit,
                     "fit_delay_ms": 1e3 * fit.delay,
                     "uncompensated": residuals(f, H_un, MEASURE_BAND).as_dict(),
                     "compensated": residuals(f, H_co, MEASURE_BAND).as_dict(),
@@ -345,9 +350,8 @@ def main(argv=None):
         print(f"  {ch:<11} {r['same_frf']['convex_on_measured']['worst_error']:.4f} / "
               f"{r['same_frf']['convex_designed_on_measured']['worst_error']:.4f} / {inv_txt}")
     if args.json:
-        Path(args.json).write_text(json.dumps(
-            {ch: {k: v for k, v in r.items() if k not in ("f", "H_uncomp", "H_comp", "id")} for ch, r in res.items()},
-            indent=1))
+        write_json(args.json, {ch: {k: v for k, v in r.items() if k not in ("fit", "f", "H_uncomp", "H_comp", "id")}
+                               for ch, r in res.items()}, indent=1)
     if args.plot:
         plot_results(res, args.plot)
     return 0 if ok else 1

@@ -20,10 +20,11 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
-from scipy import signal
 
-from rths_design.compensation._plant import tf_of_zpk, zpk_eval
+from rths_design.compensation.plant import tf_of_zpk
 from rths_design.errors import InputError
+from rths_design.sysid.frf_estimation import FRFEstimator
+from rths_design.sysid.plant import zpk_eval
 
 __all__ = [
     "Compensator",
@@ -32,7 +33,6 @@ __all__ = [
     "band_grid",
     "hf_grid",
     "hf_gain",
-    "estimate_frf",
     "measured_compensated_frf",
 ]
 
@@ -249,41 +249,6 @@ def hf_gain(C, hf_start, fs=None, n=400):
     return float(g[i]), float(f[i])
 
 
-def estimate_frf(u, y, fs, nperseg=None):
-    """H1 estimate ``S_uy / S_uu`` of the response from ``u`` to ``y`` (Welch, Hann window).
-
-    Parameters
-    ----------
-    u, y : array_like
-        Input and output records of equal length, sampled at ``fs``.
-    fs : float
-        Sample rate, Hz.
-    nperseg : int, optional
-        Segment length (default: 8 s of data or the record length if shorter).
-
-    Returns
-    -------
-    f : ndarray
-        Frequencies, Hz.
-    H : ndarray of complex
-        FRF estimate.
-    coherence : ndarray
-        Magnitude-squared coherence.
-    """
-    u = np.asarray(u, float)
-    y = np.asarray(y, float)
-    if u.shape != y.shape or u.ndim != 1:
-        raise InputError(f"u and y must be 1-D of equal length, got shapes {u.shape} and {y.shape}")
-    if nperseg is None:
-        nperseg = min(u.size, int(8 * fs))
-    f, Suu = signal.welch(u, fs=fs, nperseg=nperseg)
-    _, Suy = signal.csd(u, y, fs=fs, nperseg=nperseg)
-    _, coh = signal.coherence(u, y, fs=fs, nperseg=nperseg)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        H = Suy / Suu
-    return f, H, coh
-
-
 def measured_compensated_frf(u, y, fs, band, target_delay=0.0, nperseg=None):
     """Estimate the FRF of a compensated run and its residuals over ``band``.
 
@@ -301,16 +266,23 @@ def measured_compensated_frf(u, y, fs, band, target_delay=0.0, nperseg=None):
     target_delay : float
         Target delay, s.
     nperseg : int, optional
-        Welch segment length (see :func:`estimate_frf`).
+        Welch segment length, samples (default: 8 s of data, or the whole
+        record if shorter).
 
     Returns
     -------
     f : ndarray
-        Frequencies, Hz.
+        The estimate's frequencies inside ``band``, Hz (DC and lines without
+        input power left out).
     H : ndarray of complex
-        Measured compensated FRF.
+        Measured compensated FRF at ``f``: the H1 estimate of
+        :class:`~rths_design.sysid.frf_estimation.FRFEstimator` (Welch, Hann
+        window, half overlap).
     res : Residuals
         Over the band.
     """
-    f, H, _ = estimate_frf(u, y, fs, nperseg)
+    if nperseg is None:
+        nperseg = min(np.size(u), int(8 * fs))
+    frf = FRFEstimator(nperseg=nperseg, band=band).fit(u, y, fs).frf_
+    f, H = frf.freq, frf.response[0]
     return f, H, residuals(f, H, band, target_delay)

@@ -415,7 +415,7 @@ def feasibility(command, limits=TABLE_LIMITS):
     ----------
     command : TableCommand
         From :func:`motion_to_table_command`.
-    limits : rths_design.limits.Limits, optional
+    limits : rths_design.limits.MotionLimits, optional
         Default: the table's (stroke minus margin, velocity and acceleration limits).
 
     Returns

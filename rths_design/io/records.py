@@ -46,6 +46,8 @@ from pathlib import Path
 
 import numpy as np
 
+from rths_runtime.jsonio import dumps
+
 from rths_design.errors import InputError
 
 __all__ = ["Record", "RecordError", "load_record", "save_record", "TIME_TOLERANCE", "TIME_NAMES"]
@@ -375,9 +377,9 @@ def _write_csv(record, path):
         for key, value in record.metadata.items():
             if key == "source":
                 continue
-            handle.write(f"# {key}: {json.dumps(value, default=_json_default)}\n")
+            handle.write(f"# {key}: {dumps(value, default=str)}\n")
         if record.events:
-            handle.write(f"# events: {json.dumps(record.events, default=_json_default)}\n")
+            handle.write(f"# events: {dumps(record.events, default=str)}\n")
         writer = csv.writer(handle)
         names = list(record.channels)
         writer.writerow(["t [s]"] + [f"{n} [{record.units[n]}]" if record.units[n] else n for n in names])
@@ -426,7 +428,7 @@ def _write_npz(record, path):
     if clash:
         raise RecordError(f"{path}: channel name '{clash[0]}' is reserved in .npz records")
     arrays.update(fs=np.float64(record.fs), t=record.t,
-                  __meta__=np.array(json.dumps(meta, default=_json_default)))
+                  __meta__=np.array(dumps(meta, default=str)))
     np.savez(path, **arrays)
 
 
@@ -560,8 +562,8 @@ def _write_mat(record, path):
     out["t"] = record.t.reshape(-1, 1)
     out["fs"] = np.float64(record.fs)
     out["units"] = {n: u for n, u in record.units.items()}
-    out["metadata_json"] = json.dumps(_without_source(record.metadata), default=_json_default)
-    out["events_json"] = json.dumps(record.events, default=_json_default)
+    out["metadata_json"] = dumps(_without_source(record.metadata), default=str)
+    out["events_json"] = dumps(record.events, default=str)
     scipy.io.savemat(str(path), out, format="5", oned_as="column")
 
 
@@ -601,10 +603,3 @@ def _without_source(metadata):
     # "source" names the file a record was read from; a written file is its own source.
     return {k: v for k, v in metadata.items() if k != "source"}
 
-
-def _json_default(obj):
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    return str(obj)

@@ -27,8 +27,8 @@ import numpy as np
 
 from rths_design.errors import InputError
 from rths_design.stability._lti import LoopData, check_finite, loop_data
-from rths_design.stability.margin import (DEFAULTS, _assemble, _branch, _closed_loop_matrix,
-                                          _rhp_count, crossing_frequencies)
+from rths_design.stability.crossings import DEFAULTS, _branch, crossing_frequencies
+from rths_design.stability.margin import _assemble, _closed_loop_matrix, _rhp_count
 
 __all__ = ["DiscreteDelayMargin", "discrete_delay_margin", "sample_loop"]
 

@@ -24,7 +24,8 @@ import numpy as np
 
 from rths_design.errors import InputError
 from rths_design.stability._lti import check_finite
-from rths_design.stability.loops import RTHSLoop, _eval_matrix
+from rths_design.stability.loops import RTHSLoop
+from rths_design.stability.parts import _eval_matrix
 from rths_runtime import rig
 
 __all__ = ["CartDemand", "cart_demand"]

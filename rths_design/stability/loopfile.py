@@ -40,8 +40,9 @@ import control as ct
 import numpy as np
 
 from rths_design.errors import InputError
-from rths_design.stability.loops import (DELAY_NAMES, RTHSLoop, Stories, realization1,
-                                         realization2)
+from rths_design.stability.loops import RTHSLoop, realization1, realization2
+from rths_design.stability.parts import DELAY_NAMES
+from rths_design.stability.structure import Stories
 
 __all__ = ["LOOP_SCHEMA", "LoopSpec", "load_loop"]
 
@@ -143,9 +144,9 @@ def _part(source, base: Path, value, where):
         return (ct.tf(num, den, _number(source, f"{where}.dt", dt)) if dt else
                 ct.tf(num, den)), 0.0
     if "fit" in value:
-        from rths_design.compensation.fitio import load_fit
-        fit = load_fit(base / value["fit"], value.get("output"))
-        return fit.G, float(fit.tau)
+        from rths_design.sysid.plant import DelayedPlant
+        fit = DelayedPlant.load(base / value["fit"], value.get("output"))
+        return fit.tf, float(fit.delay)
     if "bundle" in value:
         from rths_runtime.bundle import load_bundle
         bundle = load_bundle(base / value["bundle"])

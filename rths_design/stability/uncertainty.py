@@ -105,7 +105,8 @@ class Realization2Headroom:
     def __call__(self, params: dict) -> float:
         import control as ct
 
-        from rths_design.stability.loops import Stories, realization2, twin_structure
+        from rths_design.stability.loops import realization2
+        from rths_design.stability.structure import Stories, twin_structure
 
         unknown = set(params) - set(R2_PARAMETERS)
         if unknown:
@@ -170,7 +171,7 @@ def _r2_polynomials(m, k, c, kw):
     ``Q = (m2 N2 + beta) G K H`` with ``m2 N2 = m2 (c2 s + k2) / (m2 s^2 + c2 s + k2)``
     and ``P = M_r s^2 + c1 s + k1``.  None when a part is not a polynomial ratio.
     """
-    from rths_design.stability.loops import twin_structure
+    from rths_design.stability.structure import twin_structure
 
     km = kw.get("mass_compensator", None)
     parts = [_poly_part(kw.get(name)) for name in ("cart", "compensator", "sensor")]

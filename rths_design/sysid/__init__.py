@@ -1,21 +1,28 @@
 """System identification: excitation, FRF estimation with error bounds,
-rational fits with delay, modal and shear-building models, cart drive.
+rational fits with delay and their order selection, modal and shear-building
+models, cart drive.
 
-See docs/sysid.md.  BLWN excitation lives in :mod:`rths_design.sysid.excitation`.
-Names are imported lazily (PEP 562) so ``import rths_design.sysid.excitation``
-does not pull in the fitters.
+Modules: ``frf`` (the FRF container), ``frf_estimation`` (its estimators),
+``fit`` (rational fits with delay), ``plant`` (the delayed rational plant a
+fit produces), ``orders`` (order selection), ``modal``,
+``building``, ``cart``, ``multisine``, ``excitation`` (BLWN).  See
+docs/sysid.md.  Names are imported lazily (PEP 562) so
+``import rths_design.sysid.excitation`` does not pull in the fitters.
 """
 
 import importlib
 
 _WHERE = {
-    "FRF": "frf", "FRFEstimator": "frf", "estimate_frf": "frf", "frf_from_record": "frf",
-    "effective_averages": "frf", "default_nperseg": "frf", "ESTIMATORS": "frf", "METHODS": "frf",
-    "RationalFit": "fit", "FitResult": "fit", "fit_frf": "fit", "scan_orders": "fit",
+    "FRF": "frf", "FRFEstimator": "frf_estimation", "estimate_frf": "frf_estimation",
+    "frf_from_record": "frf_estimation", "effective_averages": "frf_estimation",
+    "default_nperseg": "frf_estimation", "ESTIMATORS": "frf_estimation", "METHODS": "frf_estimation",
+    "DelayedPlant": "plant", "write_fits": "plant",
+    "RationalFit": "fit", "fit_frf": "fit", "scan_orders": "orders",
     "Mode": "modal", "ModalFit": "modal", "identify_modes": "modal", "peak_picking": "modal",
     "merge_frfs": "modal",
     "ShearBuilding": "building", "ShearBuildingFit": "building", "story_matrix": "building",
-    "CartDriveFit": "cart", "CartDriveModel": "cart", "cart_drive_test_signal": "cart",
+    "CartDriveFit": "cart", "CartDriveModel": "cart", "cart_drive_test_signal": "cart", "identify_drive": "cart",
+    "FLOOR_ACCEL_DELAY": "cart",
     "Excitation": "multisine", "multisine": "multisine", "swept_sine": "multisine", "check_limits": "multisine",
 }
 

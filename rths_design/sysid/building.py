@@ -46,11 +46,9 @@ import numpy as np
 from scipy import linalg, optimize
 
 from rths_design.errors import InputError
-from rths_design.sysid.frf import _read_json, _write_json
+from rths_design.sysid._document import JsonDocument
 
 __all__ = ["ShearBuilding", "ShearBuildingFit", "story_matrix"]
-
-_SCHEMA = "rths.shear_building/1"
 
 
 def story_matrix(values):
@@ -86,7 +84,7 @@ def _positive(values, name, n=None):
 
 
 @dataclass
-class ShearBuilding:
+class ShearBuilding(JsonDocument):
     """Shear building with story masses, column stiffnesses and story dashpots.
 
     Attributes
@@ -284,42 +282,13 @@ class ShearBuilding:
         sol = optimize.least_squares(resid, np.log(c0), xtol=1e-14, ftol=1e-14, gtol=1e-14)
         return cls(m, k, np.exp(sol.x))
 
-    # -- serialization -------------------------------------------------------
-    def to_dict(self):
-        """Plain-JSON dictionary (SI units)."""
-        return {"schema": _SCHEMA, "masses": self.masses.tolist(), "stiffness": self.stiffness.tolist(),
-                "damping": self.damping.tolist()}
-
-    def to_json(self, path=None):
-        """JSON text; also written to ``path`` if given.
-
-        Parameters
-        ----------
-        path : str or Path, optional
-            File to write.
-
-        Returns
-        -------
-        str
-        """
-        return _write_json(self.to_dict(), path, indent=1)
+    # -- JSON (schema rths.shear_building/1, SI units; to_dict, to_json, from_dict, from_json from JsonDocument)
+    SCHEMA = "rths.shear_building/1"
+    KIND = "shear building"
 
     @classmethod
-    def from_json(cls, text_or_path):
-        """Read from JSON text or a file path.
-
-        Parameters
-        ----------
-        text_or_path : str or Path
-            JSON text (starting with ``{``) or a file path.
-        """
-        d, source = _read_json(text_or_path, "shear building")
-        if not isinstance(d, dict) or d.get("schema") != _SCHEMA:
-            raise InputError(f"{source}: not an rths shear building (expected schema '{_SCHEMA}')")
-        try:
-            return cls(d["masses"], d["stiffness"], d["damping"])
-        except KeyError as exc:
-            raise InputError(f"{source}: missing {exc}") from exc
+    def _from_fields(cls, d):
+        return cls(d["masses"], d["stiffness"], d["damping"])
 
 
 def _project_story(mat):
@@ -339,6 +308,7 @@ def _building_response(m, k, c, w):
 # --------------------------------------------------------------------------
 # identification
 # --------------------------------------------------------------------------
+@dataclass(kw_only=True, eq=False)
 class ShearBuildingFit:
     """Fit a shear building to base-to-floor acceleration FRFs.
 
@@ -375,15 +345,13 @@ class ShearBuildingFit:
         modes, the identified modes.
     """
 
-    def __init__(self, *, n_stories, masses=None, known_mass=None, damping="modal", band=None, refine=True,
-                 modal_options=None):
-        self.n_stories = n_stories
-        self.masses = masses
-        self.known_mass = known_mass
-        self.damping = damping
-        self.band = band
-        self.refine = refine
-        self.modal_options = modal_options
+    n_stories: int
+    masses: object = None  # array_like
+    known_mass: tuple | None = None
+    damping: str = "modal"
+    band: tuple | None = None
+    refine: bool = True
+    modal_options: dict | None = None
 
     def fit(self, frfs):
         """Fit from one FRF with n outputs or a list of FRFs (outputs in floor order).

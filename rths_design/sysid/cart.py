@@ -35,23 +35,22 @@ import numpy as np
 from scipy import signal
 
 from rths_runtime import rig
+from rths_runtime.rig.drive import V_SMOOTH, drive_force, drive_voltage
 
 from rths_design.errors import InputError
 from rths_design.limits import CART_LIMITS
-from rths_design.sysid.frf import _as_signal, _check_fs, _read_json, _write_json
+from rths_design.sysid._checks import as_signal, check_fs
+from rths_design.sysid._document import JsonDocument
 from rths_design.sysid.multisine import multisine
 
 __all__ = ["CartDriveModel", "CartDriveFit", "cart_drive_test_signal", "identify_drive", "FLOOR_ACCEL_DELAY"]
-
-_SCHEMA = "rths.cart_drive/1"
-
 
 #: Floor accelerometer delay assumed when none is identified: a 50 Hz, zeta 0.7 low-pass, ``2 zeta / w_n`` (s).
 FLOOR_ACCEL_DELAY = 2 * 0.7 / (2 * math.pi * 50.0)
 
 
 @dataclass
-class CartDriveModel:
+class CartDriveModel(JsonDocument):
     """Identified (or nominal) cart drive, SI units.
 
     Attributes
@@ -97,7 +96,7 @@ class CartDriveModel:
         return self.back_emf + self.viscous
 
     def force(self, volts, velocity):
-        """Net drive force ``a V - b v - F_c sign(v) + F_0``, N.
+        """Net drive force ``a V - b v - F_c sign(v) + F_0``, N (:func:`rths_runtime.rig.drive.drive_force`).
 
         Parameters
         ----------
@@ -106,12 +105,11 @@ class CartDriveModel:
         velocity : array_like
             Cart velocity relative to its floor, m/s.
         """
-        v = np.asarray(velocity, float)
-        return self.force_per_volt * np.asarray(volts, float) - self.damping * v - self.coulomb * np.sign(v) \
-            + self.bias
+        return drive_force(np.asarray(volts, float), np.asarray(velocity, float), self.force_per_volt, self.damping,
+                           self.coulomb, bias=self.bias)
 
-    def feedforward(self, acceleration, velocity, v_smooth=1e-3):
-        """Voltage that produces ``acceleration`` at ``velocity`` (inverse model).
+    def feedforward(self, acceleration, velocity, v_smooth=V_SMOOTH):
+        """Voltage that produces ``acceleration`` at ``velocity`` (:func:`rths_runtime.rig.drive.drive_voltage`).
 
         Parameters
         ----------
@@ -128,47 +126,26 @@ class CartDriveModel:
         ndarray
             Volts (not limited: the caller checks the amplifier range).
         """
-        v = np.asarray(velocity, float)
-        sgn = np.tanh(v / v_smooth) if v_smooth > 0 else np.sign(v)
-        return (self.mass * np.asarray(acceleration, float) + self.damping * v + self.coulomb * sgn
-                - self.bias) / self.force_per_volt
+        return drive_voltage(self.mass * np.asarray(acceleration, float), np.asarray(velocity, float),
+                             self.force_per_volt, self.damping, self.coulomb, v_smooth, self.bias)
 
-    def to_json(self, path=None):
-        """JSON text; also written to ``path`` if given.
-
-        Parameters
-        ----------
-        path : str or Path, optional
-            File to write.
-
-        Returns
-        -------
-        str
-        """
-        return _write_json({"schema": _SCHEMA, **asdict(self)}, path, indent=1)
+    # -- JSON (schema rths.cart_drive/1; to_dict, to_json, from_dict, from_json from JsonDocument) --
+    SCHEMA = "rths.cart_drive/1"
+    KIND = "cart drive model"
 
     @classmethod
-    def from_json(cls, text_or_path):
-        """Read from JSON text or a path.
-
-        Parameters
-        ----------
-        text_or_path : str or Path
-            JSON text (starting with ``{``) or a file path.
-        """
-        d, source = _read_json(text_or_path, "cart drive model")
-        if d.pop("schema", None) != _SCHEMA:
-            raise InputError(f"{source}: not an rths cart drive model (expected schema '{_SCHEMA}')")
+    def _from_fields(cls, d):
+        d = {k: v for k, v in d.items() if k != "schema"}
         names = [f.name for f in dataclasses.fields(cls)]
         unknown = sorted(set(d) - set(names))
         missing = [n for n in names[:5] if n not in d]
         if unknown or missing:
-            raise InputError(f"{source}: cart drive model has unknown fields {unknown} or lacks {missing}")
+            raise InputError(f"unknown fields {unknown} or lacks {missing}")
         for name, v in d.items():
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise InputError(f"{source}: {name} must be a finite number, got {v!r}")
+                raise InputError(f"{name} must be a finite number, got {v!r}")
         if not (d["mass"] > 0 and d["force_per_volt"] > 0) or min(d["back_emf"], d["viscous"], d["coulomb"]) < 0:
-            raise InputError(f"{source}: need mass and force_per_volt > 0 and back_emf, viscous, coulomb >= 0")
+            raise InputError("need mass and force_per_volt > 0 and back_emf, viscous, coulomb >= 0")
         return cls(**d)
 
 
@@ -198,6 +175,7 @@ def cart_drive_test_signal(*, fs=1000.0, duration=60.0, band=(0.5, 8.0), rms_acc
                      fade=0.0, limits=CART_LIMITS)
 
 
+@dataclass(kw_only=True, eq=False)
 class CartDriveFit:
     """Least-squares identification of :class:`CartDriveModel`.
 
@@ -231,15 +209,13 @@ class CartDriveFit:
         smoothing correlates neighbouring residuals), ``n_samples`` used.
     """
 
-    def __init__(self, *, mass=rig.CART_MASS, rm=rig.CART_MOTOR_RM, cutoff=25.0, v_min=0.01, trim=0.5,
-                 latency=0.0, floor_acc_delay=0.0):
-        self.mass = mass
-        self.rm = rm
-        self.cutoff = cutoff
-        self.latency = latency
-        self.floor_acc_delay = floor_acc_delay
-        self.v_min = v_min
-        self.trim = trim
+    mass: float = rig.CART_MASS
+    rm: float = rig.CART_MOTOR_RM
+    cutoff: float = 25.0
+    v_min: float = 0.01
+    trim: float = 0.5
+    latency: float = 0.0
+    floor_acc_delay: float = 0.0
 
     def fit(self, volts, position, fs, floor_acc=None):
         """Identify from motor voltage (V) and cart position (m) at ``fs`` (Hz).
@@ -261,9 +237,9 @@ class CartDriveFit:
         -------
         self
         """
-        fs = _check_fs(fs)
-        u = _as_signal(volts, "volts")
-        x = _as_signal(position, "position")
+        fs = check_fs(fs)
+        u = as_signal(volts, "volts")
+        x = as_signal(position, "position")
         if u.size != x.size:
             raise InputError(f"volts has {u.size} samples but position has {x.size}")
         mass = float(self.mass)
@@ -280,7 +256,7 @@ class CartDriveFit:
         xs = signal.sosfiltfilt(sos, x)
         us = signal.sosfiltfilt(sos, _delayed(u, float(self.latency) * fs))
         if floor_acc is not None:
-            af = _as_signal(floor_acc, "floor_acc")
+            af = as_signal(floor_acc, "floor_acc")
             if af.size != x.size:
                 raise InputError(f"floor_acc has {af.size} samples but position has {x.size}")
             af = signal.sosfiltfilt(sos, _delayed(af, -float(self.floor_acc_delay) * fs))

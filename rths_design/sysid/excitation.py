@@ -79,7 +79,7 @@ def blwn(duration, fs=1000.0, cutoff=10.0, rms_acc=0.5, seed=0, taper=1.0, highp
     highpass : float, optional
         Corner of the 2nd-order high-pass that bounds the displacement, Hz
         (default :data:`BLWN_HIGHPASS`); below ``cutoff``.
-    limits : rths_design.limits.Limits, optional
+    limits : rths_design.limits.MotionLimits, optional
         Limits the command must respect (default: the table's).
 
     Returns

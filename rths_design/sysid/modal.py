@@ -156,6 +156,7 @@ def peak_picking(frf, n_modes, band=None):
     return out
 
 
+@dataclass(kw_only=True, eq=False)
 class ModalFit:
     """Modes from the poles of a common-denominator rational fit.
 
@@ -184,13 +185,12 @@ class ModalFit:
         The underlying fit.
     """
 
-    def __init__(self, *, n_modes, n_extra_poles=0, n_zeros=None, band=None, delay=None, weighting="variance"):
-        self.n_modes = n_modes
-        self.n_extra_poles = n_extra_poles
-        self.n_zeros = n_zeros
-        self.band = band
-        self.delay = delay
-        self.weighting = weighting
+    n_modes: int
+    n_extra_poles: int = 0
+    n_zeros: int | None = None
+    band: tuple | None = None
+    delay: float | str | None = None
+    weighting: str = "variance"
 
     def fit(self, frfs):
         """Identify the modes of one FRF (several outputs) or a list of FRFs.

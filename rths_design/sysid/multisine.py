@@ -101,7 +101,7 @@ def check_limits(displacement, fs, limits=TABLE_LIMITS, what="command"):
         Command, m.
     fs : float
         Sample rate, Hz.
-    limits : rths_design.limits.Limits
+    limits : rths_design.limits.MotionLimits
         Actuator limits (default the table's).
     what : str
         Name used in the message (the parameter to change).
@@ -158,7 +158,7 @@ def multisine(*, fs=1000.0, period=20.0, n_periods=6, band=(0.5, 10.0), rms_acc=
         Fade-out appended after the last period, s (shorter than a period).
     clip_iterations : int
         Maximum clipping iterations.
-    limits : rths_design.limits.Limits
+    limits : rths_design.limits.MotionLimits
         Actuator limits the command must respect.
 
     Returns
@@ -255,7 +255,7 @@ def swept_sine(*, fs=1000.0, f0=0.5, f1=10.0, duration=60.0, amp_acc=0.5, method
         Frequency law in time.
     taper : float
         Raised-cosine taper at each end, s.
-    limits : rths_design.limits.Limits
+    limits : rths_design.limits.MotionLimits
         Actuator limits.
 
     Returns

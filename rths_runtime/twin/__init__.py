@@ -7,8 +7,10 @@ conversions); ``TwinParams`` holds its physical parameters.  See
 numpy.
 """
 
+from ..errors import TwinError
 from .card import PathDelay, TwinCard
 from .faults import KINDS as FAULT_KINDS
-from .params import Modes, Structure, TwinError, TwinParams
+from .params import TwinParams
+from .structure import Modes, Structure
 
 __all__ = ["TwinCard", "PathDelay", "TwinParams", "TwinError", "Structure", "Modes", "FAULT_KINDS"]

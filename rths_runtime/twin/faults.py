@@ -27,9 +27,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from .params import TwinError
+from ..errors import TwinError
 
-__all__ = ["Fault", "make_fault", "KINDS", "MAX_DELAY_S", "N_CHANNELS"]
+__all__ = ["Fault", "make_fault", "KINDS", "MAX_DELAY_S", "N_CHANNELS", "delay_on", "actuator_delay",
+           "amp_fault_injected", "limit_switch_forced", "dropout", "ai_faults", "piecewise_mean",
+           "delayed_ao"]
 
 KINDS = ("delay", "bias", "dropout", "nonfinite", "limit_switch", "amp_fault", "stall")
 MAX_DELAY_S = 0.02
@@ -188,3 +190,211 @@ def make_fault(kind, channel=None, at=0.0, duration=math.inf, value=None):
     if channel is not None:
         raise TwinError(f"inject({kind!r}): takes no channel, got {channel!r}")
     return Fault(kind, None, None, at, end)
+
+
+# --- what the scheduled faults do at a time t (the card asks these) ----------------
+def delay_on(faults, path, channel, t):
+    """Injected delay on a sensor channel at ``t``: the first active ``delay`` fault wins.
+
+    Parameters
+    ----------
+    faults : list of Fault
+        The card's schedule, in injection order.
+    path : str
+        ``"ai"``, ``"enc"`` or ``"ao"``.
+    channel : int
+        Channel number.
+    t : float
+        Twin time, s.
+
+    Returns
+    -------
+    float
+        Seconds (0 when none is active).
+    """
+    for f in faults:
+        if f.kind == "delay" and f.path == path and f.channel == channel and f.active(t):
+            return f.value
+    return 0.0
+
+
+def actuator_delay(faults, channel, t):
+    """Injected delay on an AO channel at ``t`` as the drive applies it: the last active fault wins.
+
+    Parameters
+    ----------
+    faults : list of Fault
+        The card's schedule, in injection order.
+    channel : int
+        AO channel.
+    t : float
+        Twin time, s.
+
+    Returns
+    -------
+    float
+        Seconds (0 when none is active).
+    """
+    value = 0.0
+    for f in faults:
+        if f.kind == "delay" and f.path == "ao" and f.channel == channel and f.active(t):
+            value = f.value
+    return value
+
+
+def amp_fault_injected(faults, t):
+    """Whether an injected ``amp_fault`` is active at ``t``.
+
+    Parameters
+    ----------
+    faults : list of Fault
+        The card's schedule.
+    t : float
+        Twin time, s.
+
+    Returns
+    -------
+    bool
+    """
+    return any(f.kind == "amp_fault" and f.active(t) for f in faults)
+
+
+def limit_switch_forced(faults, channel, t):
+    """Whether a ``limit_switch`` fault forces DI ``channel`` at ``t``.
+
+    Parameters
+    ----------
+    faults : list of Fault
+        The card's schedule.
+    channel : int
+        DI channel (1 or 2).
+    t : float
+        Twin time, s.
+
+    Returns
+    -------
+    bool
+    """
+    return any(f.kind == "limit_switch" and f.channel == channel and f.active(t) for f in faults)
+
+
+def dropout(faults, path, channel, value, t, last):
+    """A reading with an active ``dropout`` applied (held or forced), else ``value``.
+
+    Parameters
+    ----------
+    faults : list of Fault
+        The card's schedule; a dropout captures its held value on first use.
+    path : str
+        ``"ai"`` or ``"enc"``.
+    channel : int
+        Channel number.
+    value : float or int
+        The reading without the fault.
+    t : float
+        Twin time, s.
+    last : float or int or None
+        The previous reading of the channel (None before the first).
+
+    Returns
+    -------
+    float or int
+    """
+    for f in faults:
+        if f.kind == "dropout" and f.path == path and f.channel == channel:
+            if f.active(t):
+                if f.held is None:
+                    f.held = f.value if f.value is not None else (last if last is not None else value)
+                return f.held
+    return value
+
+
+def ai_faults(faults, channel, value, t, last):
+    """An AI reading (V) with the active ``bias``, ``dropout`` and ``nonfinite`` faults applied.
+
+    Parameters
+    ----------
+    faults : list of Fault
+        The card's schedule.
+    channel : int
+        AI channel.
+    value : float
+        The reading without faults, V.
+    t : float
+        Twin time, s.
+    last : float or None
+        The previous reading of the channel (None before the first).
+
+    Returns
+    -------
+    float
+    """
+    for f in faults:
+        if f.path == "ai" and f.channel == channel and f.kind == "bias" and f.active(t):
+            value += f.value
+    value = dropout(faults, "ai", channel, value, t, last)
+    for f in faults:
+        if f.kind == "nonfinite" and f.channel == channel and f.active(t):
+            return f.value
+    return value
+
+
+def piecewise_mean(history, a, b):
+    """Mean over ``[a, b)`` of a piecewise-constant signal ``[(t_i, v_i), ...]`` (v_i from t_i on).
+
+    Used for a delayed actuator path: the drive over a substep is the mean of
+    the AO history shifted by the delay.
+
+    Parameters
+    ----------
+    history : sequence of (float, float)
+        Breakpoints ``(t_i, v_i)``, ascending in time.
+    a, b : float
+        Interval, s (``b > a``).
+
+    Returns
+    -------
+    float
+    """
+    total = 0.0
+    for i, (t_i, v_i) in enumerate(history):
+        t_next = history[i + 1][0] if i + 1 < len(history) else math.inf
+        lo = a if i == 0 else max(a, t_i)
+        hi = min(b, t_next)
+        if hi > lo:
+            total += v_i * (hi - lo)
+    return total / (b - a)
+
+
+def delayed_ao(faults, ao, history, tau, h):
+    """AO0..AO2 over the substep ``[tau, tau + h)`` with the active actuator ``delay`` faults applied.
+
+    A delayed channel drives with the mean of its AO history over the
+    substep shifted back by the delay (:func:`piecewise_mean`).
+
+    Parameters
+    ----------
+    faults : list of Fault
+        The card's schedule, in injection order (a later fault on the same
+        channel wins).
+    ao : sequence of float
+        Latched AO values, V, indexed by channel.
+    history : iterable of (float, tuple)
+        ``(t, (AO0, AO1, AO2))`` each time the latched AO changed, ascending.
+    tau : float
+        Start of the substep, s.
+    h : float
+        Substep, s.
+
+    Returns
+    -------
+    list of float
+        AO0..AO2, V.
+    """
+    out = list(ao[:3])
+    hist = list(history)
+    for f in faults:
+        if f.kind == "delay" and f.path == "ao" and f.active(tau):
+            series = [(t_i, v[f.channel]) for t_i, v in hist]
+            out[f.channel] = piecewise_mean(series, tau - f.value, tau - f.value + h)
+    return out

@@ -2,7 +2,7 @@
 
 State vector ``X = [q, q', s]``: generalized positions ``q`` (m; the stage and
 floors absolute, free carts relative to their floor, order of
-:func:`~rths_runtime.twin.params.assemble_mechanics`), their velocities (m/s),
+:func:`~rths_runtime.twin.structure.assemble_mechanics`), their velocities (m/s),
 and for each accelerometer that has a body to sense two filter states
 ``(y, y')``: ``y`` is the sensor's analog output in volts, following
 
@@ -26,15 +26,49 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import scipy.linalg
 
 from .. import rig
-from ._linalg import discretize_zoh
-from .params import assemble_mechanics, config_layout
+from .structure import assemble_mechanics, config_layout
 
-__all__ = ["Plant", "SENSED_BODY"]
+__all__ = ["Plant", "SENSED_BODY", "discretize_zoh", "nonlinear_specs", "nonlinear_forces"]
 
 SENSED_BODY = {0: "table", 1: "floor1", 2: "floor2"}
 """Which body accelerometer AI0, AI1, AI2 sits on."""
+
+
+def discretize_zoh(a, b, h):
+    """Exact discretization of ``x' = a x + b u`` with ``u`` held over ``h``.
+
+    Parameters
+    ----------
+    a : array_like, shape (n, n)
+        Continuous-time state matrix (1/s).
+    b : array_like, shape (n, m)
+        Continuous-time input matrix.
+    h : float
+        Step (s), > 0.
+
+    Returns
+    -------
+    ad : numpy.ndarray, shape (n, n)
+        ``exp(a h)``.
+    bd : numpy.ndarray, shape (n, m)
+        ``integral_0^h exp(a s) ds @ b``.
+
+    Notes
+    -----
+    One :func:`scipy.linalg.expm` of the block matrix:
+    ``expm([[a, b], [0, 0]] h) = [[ad, bd], [0, I]]``.
+    """
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    n, m = a.shape[0], b.shape[1]
+    block = np.zeros((n + m, n + m))
+    block[:n, :n] = a * h
+    block[:n, n:] = b * h
+    e = scipy.linalg.expm(block)
+    return e[:n, :n].copy(), e[:n, n:].copy()
 
 
 class Plant:
@@ -120,6 +154,42 @@ class Plant:
         self.h = h
         self.Ad, self.Bd = discretize_zoh(a, b, h)
 
+    def motion(self, x, u):
+        """Positions, velocities and absolute accelerations of every body (SI).
+
+        Parameters
+        ----------
+        x : numpy.ndarray
+            State ``X``.
+        u : numpy.ndarray
+            Input forces (N), in the order of :attr:`inputs`.
+
+        Returns
+        -------
+        dict of str to float
+            ``<body>_pos``, ``<body>_vel``, ``<body>_acc`` for ``table``,
+            ``floor1``, ``floor2``, ``cart1``, ``cart2`` (floors absolute, carts
+            relative to their floor except ``acc``, absolute).  An absent
+            floor reads NaN, an absent cart 0; a locked cart has its floor's
+            acceleration.
+        """
+        out = {}
+        for body in ("table", "floor1", "floor2", "cart1", "cart2"):
+            if body in self.dofs:
+                c, d = self.acc_rows[body]
+                out[f"{body}_pos"] = float(x[self.pos(body)])
+                out[f"{body}_vel"] = float(x[self.vel(body)])
+                out[f"{body}_acc"] = float(c @ x + d @ u)
+            else:
+                absent = math.nan if body.startswith("floor") else 0.0
+                for q in ("pos", "vel", "acc"):
+                    out[f"{body}_{q}"] = absent
+        for cart in ("cart1", "cart2"):
+            floor = "floor" + cart[-1]
+            if cart not in self.dofs and floor in self.dofs:
+                out[f"{cart}_acc"] = out[f"{floor}_acc"]  # a locked cart moves with its floor
+        return out
+
     def pos(self, name):
         """Index in ``X`` of the position of a coordinate.
 
@@ -147,3 +217,69 @@ class Plant:
         int
         """
         return self.n + self.dofs.index(name)
+
+
+def nonlinear_specs(plant, params):
+    """The nonlinear forces' specs, one per plant input: table, then each free cart.
+
+    Parameters
+    ----------
+    plant : Plant
+        The linear model.
+    params : TwinParams
+        Friction and end stops.
+
+    Returns
+    -------
+    list of tuple
+        ``(slot, ip, iv, F_c, stop, k_s, c_s)``: where the force goes in the
+        integrator's work vector (``nx + j``), the indices of the coordinate's
+        position and velocity in ``X``, Coulomb friction (N), the end-stop
+        position (m, symmetric), stop stiffness (N/m) and damping (N s/m).
+    """
+    p = params
+    nx = plant.nx
+    specs = []
+    for j, name in enumerate(plant.inputs):
+        if name == "table":
+            spec = (nx + j, plant.pos(name), plant.vel(name), p.table_coulomb, rig.TABLE_STROKE,
+                    p.table_stop_stiffness, p.table_stop_damping)
+        else:
+            spec = (nx + j, plant.pos(name), plant.vel(name), p.cart_coulomb, 0.5 * p.cart_travel,
+                    p.cart_stop_stiffness, p.cart_stop_damping)
+        specs.append(spec)
+    return specs
+
+
+def nonlinear_forces(specs, drive, w, inv_vs):
+    """Write each input's total force into ``w[slot]``: drive, Coulomb friction, end stop.
+
+    ``u = F_drive - F_c tanh(v / v_s)``, plus beyond a stop the one-sided
+    spring-dashpot ``-k_s (x -/+ stop) - c_s v`` while it pushes back.
+
+    Parameters
+    ----------
+    specs : list of tuple
+        From :func:`nonlinear_specs`.
+    drive : sequence of float
+        Amplifier drive forces (N), in the plant's input order.
+    w : numpy.ndarray
+        Work vector ``[X, u]``: positions and velocities are read from it,
+        the forces written into its ``u`` part.
+    inv_vs : float
+        ``1 / friction_velocity``, s/m.
+    """
+    tanh = math.tanh
+    for i, (slot, ip, iv, fc, stop, ks, cs) in enumerate(specs):
+        pos = w[ip]
+        vel = w[iv]
+        f = drive[i] - fc * tanh(vel * inv_vs)
+        if pos > stop:
+            fs = -ks * (pos - stop) - cs * vel
+            if fs < 0.0:
+                f += fs
+        elif pos < -stop:
+            fs = -ks * (pos + stop) - cs * vel
+            if fs > 0.0:
+                f += fs
+        w[slot] = f

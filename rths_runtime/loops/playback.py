@@ -1,23 +1,23 @@
-"""Outer loops on the rig: open-loop playback of a table command (and of a free cart's).
+"""Open-loop playback of a table command (and of a free cart's), and the rig a spec names.
 
-The RTHS loops (Realization 1 and 2) are in :mod:`rths_runtime.realizations`;
-all use the same split per-sample API of :class:`rths_runtime.rig.Rig`
-(``read`` then ``write``).
+:func:`run_playback` plays commands through the one runner
+(:func:`rths_runtime.loops.runner.run_loop`) with a :class:`PlaybackStep`;
+the same step plays the table part of a whole test of Realization 0
+(:func:`rths_runtime.loops.testrun.run_test`).
 """
 
 from __future__ import annotations
 
 import math
+from operator import attrgetter
 
 from rths_runtime import rig as _rig
-from rths_runtime.errors import InterlockTrip, RuntimeFault
+from rths_runtime.errors import RuntimeFault
+from rths_runtime.rig.drive import drive_voltage
 
-__all__ = ["PlaybackError", "CartFeedForward", "open_rig", "run_playback", "status_line", "STATUS_PERIOD"]
+from .runner import run_loop
 
-#: s of run time between two status-callback calls.
-STATUS_PERIOD = 0.1
-
-_PEAK_FIELDS = ("table_pos", "table_acc", "floor1_acc", "floor2_acc", "cart1_pos", "cart2_pos")
+__all__ = ["PlaybackError", "CartFeedForward", "PlaybackStep", "open_rig", "run_playback"]
 
 
 class PlaybackError(RuntimeFault, ValueError):
@@ -76,41 +76,17 @@ def open_rig(spec, fs=_rig.DEFAULT_RATE, seed=0, paced=False, **rig_kwargs):
         raise
 
 
-def status_line(t, peaks, overruns):
-    """One-line live status.
-
-    Parameters
-    ----------
-    t : float
-        Run time, s.
-    peaks : dict
-        Absolute peaks so far: ``table_pos`` (m, shown in mm) and the
-        accelerations ``table_acc``, ``floor1_acc``, ``floor2_acc`` (m/s^2).
-    overruns : int
-        Deadline overruns so far.
-
-    Returns
-    -------
-    str
-    """
-    acc = " ".join(
-        f"{name.split('_')[0]} {peaks[name]:.2f}" for name in ("table_acc", "floor1_acc", "floor2_acc")
-        if peaks.get(name, 0.0) > 0.0
-    )
-    return (f"t {t:7.2f} s | stroke {1e3 * peaks['table_pos']:6.2f} mm | acc (m/s^2) {acc} "
-            f"| overruns {overruns}")
-
-
 class CartFeedForward:
     """Model-based feed-forward voltage of a cart's position loop, one sample at a time.
 
     ``V = (m (a_ref + a_floor) + beta v_ref + F_c tanh(v_ref / v_s)) / alpha``
-    with ``v_ref``, ``a_ref`` the backward differences of the written
-    reference and ``a_floor`` the measured absolute acceleration of the
-    cart's floor (its inertia: the cart's own reaction moves the floor).
-    With the identified drive (``rths_design.sysid.cart.CartDriveFit``) the
-    rig's PD loop only corrects what the model misses; on the twin this takes
-    the cart's tracking from 2.4 dB / 57 deg to 0.3 dB / 2.2 deg over 0.5-10 Hz
+    (the drive law :func:`rths_runtime.rig.drive.drive_voltage`) with
+    ``v_ref``, ``a_ref`` the backward differences of the written reference
+    and ``a_floor`` the measured absolute acceleration of the cart's floor
+    (its inertia: the cart's own reaction moves the floor).  With the
+    identified drive (``rths_design.sysid.cart.CartDriveFit``) the rig's PD
+    loop only corrects what the model misses; on the twin this takes the
+    cart's tracking from 2.4 dB / 57 deg to 0.3 dB / 2.2 deg over 0.5-10 Hz
     (docs/compensation.md).
 
     Parameters
@@ -163,8 +139,7 @@ class CartFeedForward:
         a = (ref - 2.0 * self._r1 + self._r2) * fs * fs
         self._r2 = self._r1
         self._r1 = ref
-        return (self.mass * (a + floor_acc) + self.damping * v + self.coulomb * math.tanh(v / self.v_smooth)) \
-            / self.alpha
+        return drive_voltage(self.mass * (a + floor_acc), v, self.alpha, self.damping, self.coulomb, self.v_smooth)
 
 
 def _validate_command(table_cmd, name="table_cmd"):
@@ -180,8 +155,92 @@ def _validate_command(table_cmd, name="table_cmd"):
     return cmd
 
 
+class PlaybackStep:
+    """Open-loop playback as a loop step of :func:`~rths_runtime.loops.runner.run_loop`.
+
+    Parameters
+    ----------
+    table_cmd : list of float
+        Table position command, m, one value per sample.
+    table_filter : SosFilter, optional
+        Table compensator the command goes through.
+    cart_cmd : list of float, optional
+        Position command of cart ``cart`` relative to its floor, m, as long as
+        ``table_cmd``.
+    cart : int
+        Which cart ``cart_cmd`` drives (1 or 2).
+    cart_ff : CartFeedForward, optional
+        Feed-forward voltage of the cart's position loop.
+
+    Notes
+    -----
+    Records nothing of its own; reports ``max_tracking_error`` (m), the
+    largest ``|table reference - measured table position|`` over the
+    samples written.
+    """
+
+    channels = ()
+    peaks = ()
+
+    def __init__(self, table_cmd, table_filter=None, cart_cmd=None, cart=1, cart_ff=None):
+        self.cmd = table_cmd
+        self.table_filter = table_filter
+        self.cart_cmd = cart_cmd
+        self.cart = cart
+        self.cart_ff = cart_ff
+        self._floor_acc = attrgetter(f"floor{cart}_acc")
+        self._peak = 0.0  # over the samples before the last one computed
+        self._last = 0.0  # the last one's error, counted once it is written
+        self._k = -1
+
+    def sample(self, k, s):
+        """Table (and cart) references of sample ``k``; see the module docstring of the runner.
+
+        Parameters
+        ----------
+        k : int
+            Sample index.
+        s : Sample
+            The rig's reading of this sample.
+
+        Returns
+        -------
+        tuple
+            Arguments of :meth:`~rths_runtime.rig.Rig.write`.
+        """
+        if self._last > self._peak:
+            self._peak = self._last
+        ref = self.cmd[k]
+        if self.table_filter is not None:
+            ref = self.table_filter.step(ref)
+        self._last = abs(ref - s.table_pos)
+        self._k = k
+        if self.cart_cmd is None:
+            return (ref,)
+        c = self.cart_cmd[k]
+        ff = self.cart_ff.step(c, self._floor_acc(s)) if self.cart_ff is not None else 0.0
+        return (ref, c, 0.0, ff, 0.0) if self.cart == 1 else (ref, 0.0, c, 0.0, ff)
+
+    def summary(self, samples):
+        """``max_tracking_error`` (m) over the first ``samples`` samples (those written).
+
+        Parameters
+        ----------
+        samples : int
+            Samples completed.
+
+        Returns
+        -------
+        dict
+        """
+        peak = self._peak
+        if samples > self._k >= 0 and self._last > peak:
+            peak = self._last
+        return {"max_tracking_error": peak}
+
+
 def run_playback(rig, table_cmd, recorder=None, status=None, raise_on_trip=False, cart_cmd=None, cart=1,
-                 cart_ff=None):
+                 cart_ff=None, realtime=False):
     """Play a table displacement command (and a free cart's position command) open loop on the rig.
 
     Parameters
@@ -196,8 +255,9 @@ def run_playback(rig, table_cmd, recorder=None, status=None, raise_on_trip=False
         Record of the run (every calibrated and raw channel, commands and
         events); overrides the rig's own ``recorder``.
     status : callable, optional
-        Called with a one-line status string every ``STATUS_PERIOD`` s of run
-        time and once at the end.
+        Called with a one-line status string every
+        :data:`~rths_runtime.loops.runner.STATUS_PERIOD` s of run time and
+        once at the end.
     raise_on_trip : bool
         Re-raise the :class:`~rths_runtime.errors.InterlockTrip` after the
         summary is recorded (default: return the summary with ``tripped``).
@@ -209,6 +269,9 @@ def run_playback(rig, table_cmd, recorder=None, status=None, raise_on_trip=False
     cart_ff : CartFeedForward, optional
         Feed-forward voltage for the cart's position loop, from the cart's
         reference and its floor's measured acceleration.
+    realtime : bool
+        Ask for real-time scheduling during the loop
+        (:class:`~rths_runtime.loops.runner.RealtimeSection`).
 
     Returns
     -------
@@ -216,7 +279,7 @@ def run_playback(rig, table_cmd, recorder=None, status=None, raise_on_trip=False
         ``samples``, ``duration`` (s), ``peaks`` (absolute peaks: m and m/s^2,
         per SI channel present), ``max_tracking_error`` (m), ``overruns``,
         ``max_compute`` (s), ``events``, ``tripped`` (bool), ``reason`` (str
-        or None), ``record`` (path or None).
+        or None), ``record`` (path or None), ``realtime`` (notes).
     """
     cmd = _validate_command(table_cmd)
     ccmd = None
@@ -231,67 +294,6 @@ def run_playback(rig, table_cmd, recorder=None, status=None, raise_on_trip=False
             raise PlaybackError(f"cart{cart}_cmd starts at {1e3 * ccmd[0]:.3g} mm; it must start at rest at 0")
     elif cart_ff is not None:
         raise PlaybackError("cart_ff needs a cart_cmd")
-    floor_field = f"floor{cart}_acc"
-    if recorder is not None:
-        rig.attach_recorder(recorder)
-    peaks = {name: 0.0 for name in _PEAK_FIELDS}
-    fields = [f for f in _PEAK_FIELDS if f.startswith("table")]
-    fields += [f"floor{f}_acc" for f in rig.floors] + [f"cart{c}_pos" for c in rig.cart_encoders]
-    every = max(1, int(round(STATUS_PERIOD * rig.fs)))
-    err_peak = 0.0
-    reason = None
-    trip = None
-    n = 0
-    completed = False
-    try:
-        try:
-            if not rig.started:
-                rig.start()
-            for k, ref in enumerate(cmd):
-                s = rig.read()
-                if ccmd is None:
-                    rig.write(ref)
-                else:
-                    c = ccmd[k]
-                    ff = cart_ff.step(c, getattr(s, floor_field)) if cart_ff is not None else 0.0
-                    if cart == 1:
-                        rig.write(ref, cart1_ref=c, cart1_ff=ff)
-                    else:
-                        rig.write(ref, cart2_ref=c, cart2_ff=ff)
-                n = k + 1
-                e = abs(ref - s.table_pos)
-                if e > err_peak:
-                    err_peak = e
-                for name in fields:
-                    v = abs(getattr(s, name))
-                    if v > peaks[name]:
-                        peaks[name] = v
-                if status is not None and n % every == 0:
-                    status(status_line(s.t, peaks, rig.overruns))
-        except InterlockTrip as exc:
-            trip = exc
-            reason = exc.reason
-        completed = True
-    finally:
-        if not completed:  # a card error or an interrupt: still leave the rig safe
-            rig.shutdown(summary={"playback": {"samples": n, "aborted": True}})
-    summary = {
-        "samples": n,
-        "duration": n / rig.fs,
-        "peaks": {k: peaks[k] for k in fields},
-        "max_tracking_error": err_peak,
-        "overruns": rig.overruns,
-        "max_compute": rig.max_compute,
-        "tripped": trip is not None,
-        "reason": reason,
-    }
-    try:
-        rig.shutdown(summary={"playback": summary})
-    finally:
-        summary["events"] = list(rig.events)
-        summary["record"] = rig.recorder.path if rig.recorder is not None else None
-    if status is not None:
-        status(status_line(n / rig.fs, peaks, rig.overruns) + (f" | TRIPPED: {reason}" if reason else " | done"))
-    if trip is not None and raise_on_trip:
-        raise trip
-    return summary
+    step = PlaybackStep(cmd, cart_cmd=ccmd, cart=cart, cart_ff=cart_ff)
+    return run_loop(rig, step, len(cmd), section="playback", recorder=recorder, status=status,
+                    raise_on_trip=raise_on_trip, realtime=realtime)

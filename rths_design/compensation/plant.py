@@ -1,97 +1,26 @@
-"""Plant and band checks, and zero-pole-gain helpers shared by the compensation modules.
+"""The plant as the designs need it: checks of ``G(s) exp(-s tau)`` and of the band, factored-form helpers.
 
-Conventions: continuous-time zeros and poles in rad/s; ``k`` is the ratio of
-leading coefficients, ``G(s) = k prod(s - z) / prod(s - p)``; frequencies
-given by users are in Hz; a plant is ``P(s) = G(s) exp(-s tau)`` with the
-delay ``tau`` in s.  Evaluating in factored form keeps high-order products
-well conditioned (no polynomial expansion).
+The plant itself is :class:`rths_design.sysid.plant.DelayedPlant` (what a fit
+produces and a fit file holds); :func:`as_plant` checks one for a design
+(stable, proper, invertible zeros, a delay >= 0).  Conventions: zeros and
+poles in rad/s; ``k`` is the ratio of leading coefficients,
+``G(s) = k prod(s - z) / prod(s - p)``; frequencies given by users are in
+Hz.  Working in factored form keeps high-order products well conditioned (no
+polynomial expansion).
 """
 
 from __future__ import annotations
-
-from dataclasses import dataclass
 
 import control as ct
 import numpy as np
 
 from rths_design.errors import InputError
+from rths_design.sysid.plant import DelayedPlant, real_poly_roots, zpk_eval, zpk_of_tf
 
-__all__ = ["Plant", "as_plant", "check_band", "zpk_eval", "zpk_of_tf", "tf_of_zpk", "real_poly_roots",
-           "cascade_realization", "ss_zpk"]
+__all__ = ["as_plant", "check_band", "tf_of_zpk", "cascade_realization", "ss_zpk"]
 
 #: A zero or pole with ``|Re| <= AXIS_TOL * max(1, |p|)`` counts as on the imaginary axis.
 AXIS_TOL = 1e-9
-
-
-def zpk_eval(z, p, k, s):
-    """Evaluate ``k prod(s - z) / prod(s - p)`` at the complex points ``s`` (array).
-
-    Parameters
-    ----------
-    z, p : array_like of complex
-        Zeros and poles, in the units of ``s`` (rad/s in the s-plane; plain
-        numbers in the z-plane).
-    k : float or complex
-        Leading-coefficient gain.
-    s : complex or array_like of complex
-        Evaluation points (``2j pi f`` for a continuous frequency response
-        at ``f`` Hz).
-
-    Returns
-    -------
-    numpy.ndarray of complex
-        The values, shape of ``s``; ``inf``/``nan`` where ``s`` hits a pole.
-    """
-    s = np.asarray(s, dtype=complex)
-    h = np.full(s.shape, complex(k))
-    for zi in np.atleast_1d(z):
-        h = h * (s - zi)
-    for pi in np.atleast_1d(p):
-        h = h / (s - pi)
-    return h
-
-
-def zpk_of_tf(G, name="G"):
-    """Zeros, poles (rad/s) and leading-coefficient gain of a SISO continuous transfer function.
-
-    Parameters
-    ----------
-    G : control.TransferFunction
-        SISO, continuous (``dt = 0``), not identically zero, finite
-        coefficients; anything ``control.tf`` converts (e.g. a StateSpace)
-        is accepted too.
-    name : str
-        Name used in error messages.
-
-    Returns
-    -------
-    z, p : numpy.ndarray of complex
-        Zeros and poles, rad/s (roots of the numerator and denominator).
-    k : float
-        Ratio of the leading coefficients, ``G(s) = k prod(s - z) / prod(s - p)``.
-
-    Raises
-    ------
-    InputError
-        When ``G`` cannot be converted or breaks one of the conditions above.
-    """
-    if not isinstance(G, ct.TransferFunction):
-        try:
-            G = ct.tf(G)
-        except Exception as exc:  # control raises many types for unconvertible input
-            raise InputError(f"{name} must be a control.TransferFunction, got {type(G).__name__}") from exc
-    if G.ninputs != 1 or G.noutputs != 1:
-        raise InputError(f"{name} must be SISO, got {G.noutputs} outputs x {G.ninputs} inputs")
-    if not G.isctime(strict=True):
-        raise InputError(f"{name} must be a continuous-time transfer function (dt = 0), got dt = {G.dt}")
-    num_list, den_list = ct.tfdata(G)
-    num = np.trim_zeros(np.atleast_1d(np.asarray(num_list[0][0], float)), "f")
-    den = np.trim_zeros(np.atleast_1d(np.asarray(den_list[0][0], float)), "f")
-    if num.size == 0 or not np.any(num):
-        raise InputError(f"{name} is identically zero")
-    if not (np.all(np.isfinite(num)) and np.all(np.isfinite(den))):
-        raise InputError(f"{name} has non-finite coefficients")
-    return np.roots(num), np.roots(den), float(num[0] / den[0])
 
 
 def tf_of_zpk(z, p, k):
@@ -113,107 +42,24 @@ def tf_of_zpk(z, p, k):
     return ct.tf(np.real(np.poly(z)) * k if len(z) else np.array([k]), np.real(np.poly(p)))
 
 
-def real_poly_roots(roots):
-    """Return ``roots`` with conjugate pairs made exact (so polynomials and sections are real).
-
-    Parameters
-    ----------
-    roots : array_like of complex
-        Roots of a real polynomial, any unit (rad/s or z-plane), with
-        rounding errors.  A root with ``|Im r| <= 1e-12 max(1, |r|)`` is
-        made real; every other root must have a conjugate partner within
-        ``1e-6 max(1, |r|)``.
-
-    Returns
-    -------
-    numpy.ndarray of complex
-        The same number of roots, in order of first appearance: real roots
-        with zero imaginary part, each pair as ``c, conj(c)`` with
-        ``Im c > 0`` and ``c`` the mean of the two partners.
-
-    Raises
-    ------
-    InputError
-        When a complex root has no conjugate partner.
-    """
-    roots = np.asarray(roots, dtype=complex)
-    out = []
-    used = np.zeros(roots.size, bool)
-    for i, r in enumerate(roots):
-        if used[i]:
-            continue
-        used[i] = True
-        if abs(r.imag) <= 1e-12 * max(1.0, abs(r)):
-            out.append(complex(r.real, 0.0))
-            continue
-        j = min((j for j in range(roots.size) if not used[j]),
-                key=lambda j: abs(roots[j] - np.conj(r)), default=None)
-        if j is None or abs(roots[j] - np.conj(r)) > 1e-6 * max(1.0, abs(r)):
-            raise InputError(f"root {r:.6g} has no complex-conjugate partner: the system is not real")
-        used[j] = True
-        c = complex(0.5 * (r.real + roots[j].real), 0.5 * (abs(r.imag) + abs(roots[j].imag)))
-        out.extend([c, c.conjugate()])
-    return np.array(out, dtype=complex)
-
-
-@dataclass(frozen=True)
-class Plant:
-    """A checked plant ``G(s) exp(-s tau)`` in factored form.
-
-    Attributes
-    ----------
-    z, p : ndarray of complex
-        Zeros and poles of ``G``, rad/s (conjugate pairs exact).
-    k : float
-        Leading-coefficient gain of ``G``.
-    tau : float
-        Pure delay, s.
-    """
-
-    z: np.ndarray
-    p: np.ndarray
-    k: float
-    tau: float
-
-    @property
-    def dc_gain(self):
-        """``G(0)`` (the delay has unit DC gain)."""
-        return float(zpk_eval(self.z, self.p, self.k, 0.0).real)
-
-    def frf(self, f_hz):
-        """``G(j 2 pi f) exp(-j 2 pi f tau)`` at the frequencies ``f_hz`` (Hz).
-
-        Parameters
-        ----------
-        f_hz : float or array_like of float
-            Frequencies, Hz.
-
-        Returns
-        -------
-        numpy.ndarray of complex
-            The plant's frequency response, delay included, one value per
-            frequency, in its output-per-input units.
-        """
-        s = 2j * np.pi * np.asarray(f_hz, float)
-        return zpk_eval(self.z, self.p, self.k, s) * np.exp(-s * self.tau)
-
-    @property
-    def tf(self):
-        """``G`` as a control.TransferFunction (without the delay)."""
-        return tf_of_zpk(self.z, self.p, self.k)
-
-
 def as_plant(G, tau, name="G"):
-    """Check a fitted model and return it as a :class:`Plant`.
+    """Check a fitted model for a design and return it as a :class:`~rths_design.sysid.plant.DelayedPlant`.
 
     Parameters
     ----------
     G : control.TransferFunction
-        Fitted rational part (continuous, SISO, proper, stable, ``G(0) != 0``).
+        Fitted rational part (continuous, SISO, proper, stable, ``G(0) != 0``;
+        anything ``control.tf`` converts is accepted).
     tau : float
         Pure delay, s (finite, >= 0).
     name : str
         Name used in error messages.
+
+    Returns
+    -------
+    DelayedPlant
+        ``G`` (as a transfer function) and ``tau``; its ``zpk`` are the roots
+        the designs invert and place, conjugate pairs exact.
 
     Raises
     ------
@@ -238,7 +84,7 @@ def as_plant(G, tau, name="G"):
     if on_axis.size:
         listed = ", ".join(f"{b:.4g}" for b in on_axis)
         raise InputError(f"{name} has zero(s) {listed} rad/s on the imaginary axis: they cannot be inverted")
-    return Plant(real_poly_roots(z), real_poly_roots(p), k, tau)
+    return DelayedPlant(G if isinstance(G, ct.TransferFunction) else ct.tf(G), tau)
 
 
 def check_band(band, fs=None):

@@ -1,140 +1,25 @@
-"""The Shake Table II + AMD-2 rig above the card: channel map, calibration,
-inner servo loops and interlocks, all in SI units.
+"""The rig above the card: :class:`Rig` (calibration, inner servo loops, recording) and :class:`Sample`.
 
-The constants below are the rig's nominal facts (Quanser's public setup files
-and the paper; see docs/twin.md for sources).  The twin models the same
-hardware and takes its nominal values from here; unit-to-unit variation in the
-twin perturbs *its* copy, never these.
+All in SI units.  The nominal facts are in :mod:`.constants`, the servo design
+in :mod:`.servo`, the interlocks in :mod:`.interlocks` (docs/interlocks.md).
 """
 
-from __future__ import annotations
-
 import math
+import time
+from dataclasses import asdict, fields
 
-G = 9.80665  # standard gravity, m/s^2
+from rths_runtime.card import CardError
+from rths_runtime.errors import RigError
 
-# --- channel map (Quanser's model for the Q8-USB) ---------------------------
-ENC_TABLE, ENC_CART1, ENC_CART2 = 0, 1, 2
-AI_TABLE_ACC, AI_FLOOR1_ACC, AI_FLOOR2_ACC = 0, 1, 2
-AO_TABLE, AO_CART1, AO_CART2 = 0, 1, 2
-DO_AMP_ENABLE = 1
-DI_HOME, DI_LIMIT_LEFT, DI_LIMIT_RIGHT, DI_AMP_FAULT = 0, 1, 2, 3
-AO_RANGE_V = 10.0  # Q8-USB analog outputs, +/- V
-AI_RANGE_V = 10.0  # Q8-USB analog inputs, +/- V
-ADC_BITS = 16
-DAC_BITS = 16
+from .constants import (AI_TABLE_ACC, AI_FLOOR1_ACC, AI_FLOOR2_ACC, AO_CART1, AO_CART2, AO_TABLE, CART_AMP_GAIN,
+                        CART_M_PER_COUNT, CONFIGURATIONS, DEFAULT_RATE, DI_AMP_FAULT, DI_HOME, DI_LIMIT_LEFT,
+                        DI_LIMIT_RIGHT, DO_AMP_ENABLE, ENC_CART1, ENC_CART2, ENC_TABLE, FLOOR_ACCEL_SENS,
+                        PAYLOAD_MASS, SETTLE_TIME, TABLE_ACCEL_SENS, TABLE_AMP_GAIN, TABLE_M_PER_COUNT,
+                        TRIP_RAMP_TIME, VELOCITY_FILTER_HZ, WATCHDOG_TIMEOUT)
+from .interlocks import Interlocks, TripLimits, _isfinite
+from .servo import Gains, design_cart_gains, design_table_gains
 
-# --- Shake Table II ----------------------------------------------------------
-TABLE_STAGE_MASS = 7.74  # kg
-TABLE_STROKE = 0.0762  # m, +/- from centre (mechanical travel)
-TABLE_SCREW_LEAD = 0.0127  # m/rev
-TABLE_ENCODER_CPR = 8192  # counts/rev (quadrature)
-TABLE_M_PER_COUNT = TABLE_SCREW_LEAD / TABLE_ENCODER_CPR  # 1.5503e-6 m/count
-TABLE_MOTOR_KT = 0.36  # N m/A
-TABLE_FORCE_PER_AMP = TABLE_MOTOR_KT * 2.0 * math.pi / TABLE_SCREW_LEAD  # N/A, ideal screw
-TABLE_AMP_GAIN = 1.5  # A/V: current command per AO volt (assumed: +/-10 V spans the 15 A peak)
-TABLE_AMP_PEAK_CURRENT = 15.0  # A
-TABLE_ACC_LIMIT = 2.5 * G  # m/s^2, Quanser's cap on the set-point
-TABLE_ACCEL_SENS = -1.0 / G  # V per m/s^2 (table accelerometer reads -1 g/V)
-
-# --- AMD-2 cart (inertial shaker) --------------------------------------------
-CART_MASS = 0.39  # kg, bare cart
-CART_WEIGHT_MASS = 0.13  # kg per added weight
-CART_MOTOR_RM = 2.6  # ohm
-CART_MOTOR_KT = 0.00768  # N m/A (= Km in V s/rad)
-CART_GEARBOX = 3.71
-CART_PINION_RADIUS = 6.35e-3  # m
-CART_VISCOUS = 3.0  # N s/m
-CART_M_PER_COUNT = 2.2749e-5  # m/count
-CART_STROKE = 0.08  # m, software limit (+/-)
-CART_TRAVEL = 0.19  # m, mechanical travel between end stops
-CART_AMP_GAIN = 1.0  # V/V (VoltPAQ)
-CART_AMP_LIMIT_V = 10.0  # V
-FLOOR_ACCEL_SENS = 1.0 / G  # V per m/s^2 (floor accelerometers read 1 g/V)
-FLOOR_ACCEL_RANGE = 5.0 * G  # m/s^2
-
-# --- timing ------------------------------------------------------------------
-DEFAULT_RATE = 1000.0  # Hz
-WATCHDOG_TIMEOUT = 0.005  # s; outputs go to 0 V when it expires
-
-CONFIGURATIONS = ("table", "full", "top", "bottom")
-
-# =============================================================================
-# Everything below builds on the constants above: the rig layer.
-# =============================================================================
-
-import time  # noqa: E402  (kept below the constants block, which stays first)
-from dataclasses import asdict, dataclass, fields  # noqa: E402
-
-from rths_runtime.card import CardError  # noqa: E402
-from rths_runtime.errors import InterlockTrip, RuntimeFault  # noqa: E402
-
-__all__ = [
-    # nominal facts (top of the module)
-    "G", "CONFIGURATIONS", "DEFAULT_RATE", "WATCHDOG_TIMEOUT",
-    "ENC_TABLE", "ENC_CART1", "ENC_CART2", "AI_TABLE_ACC", "AI_FLOOR1_ACC", "AI_FLOOR2_ACC",
-    "AO_TABLE", "AO_CART1", "AO_CART2", "DO_AMP_ENABLE",
-    "DI_HOME", "DI_LIMIT_LEFT", "DI_LIMIT_RIGHT", "DI_AMP_FAULT", "AO_RANGE_V", "AI_RANGE_V",
-    "TABLE_STAGE_MASS", "TABLE_STROKE", "TABLE_M_PER_COUNT", "TABLE_FORCE_PER_AMP", "TABLE_AMP_GAIN",
-    "TABLE_AMP_PEAK_CURRENT", "TABLE_ACC_LIMIT", "TABLE_ACCEL_SENS",
-    "CART_MASS", "CART_WEIGHT_MASS", "CART_M_PER_COUNT", "CART_STROKE", "CART_TRAVEL",
-    "CART_AMP_GAIN", "CART_AMP_LIMIT_V", "FLOOR_ACCEL_SENS", "FLOOR_ACCEL_RANGE",
-    # rig layer
-    "CART_DESIGN_MASS",
-    "RigError",
-    "Limits",
-    "Gains",
-    "Sample",
-    "Rig",
-    "design_table_gains",
-    "design_cart_gains",
-    "second_order_from_overshoot",
-    "PAYLOAD_MASS",
-    "CART_FORCE_PER_VOLT",
-    "CART_DAMPING",
-    "TABLE_VEL_LIMIT",
-    "TABLE_SOFT_STROKE",
-    "TRIP_RAMP_TIME",
-    "SETTLE_TIME",
-]
-
-# --- rig-layer parameters (assumptions stated with their reason) -------------
-#: m/s; Quanser's Shake Table II product sheet: 66.5 cm/s peak velocity
-#: (same figure as rths_design.limits).  Set-point velocity limit.
-TABLE_VEL_LIMIT = 0.665
-#: m; soft stroke limit on the measured table position and on its reference,
-#: 4 mm inside the mechanical end of travel, so that it trips before the limit
-#: switches (2 mm inside) rather than on the same sample; commands designed by
-#: rths_design.limits keep 5 mm clear.
-TABLE_SOFT_STROKE = TABLE_STROKE - 0.004
-#: kg carried by the stage in each configuration, for the servo design only:
-#: one story unit is its base (0.68 kg), floor plate (1.85 kg, derived from
-#: the paper's frequencies in rths_runtime/twin/params.py) and a cart with two
-#: weights (0.65 kg), about 3.2 kg.  The loop tolerates a wrong guess: the
-#: peak time scales with sqrt(mass), stability is kept.
-PAYLOAD_MASS = {"table": 0.0, "full": 6.4, "top": 3.2, "bottom": 3.2}
-#: N/V: stall force of the AMD-2 cart per amplifier volt, Kt Kg / (Rm r).
-CART_FORCE_PER_VOLT = CART_AMP_GAIN * CART_MOTOR_KT * CART_GEARBOX / (CART_MOTOR_RM * CART_PINION_RADIUS)
-#: N s/m: viscous damping plus back-EMF damping of the cart, c + Kt Km Kg^2 / (Rm r^2).
-CART_DAMPING = CART_VISCOUS + CART_MOTOR_KT**2 * CART_GEARBOX**2 / (CART_MOTOR_RM * CART_PINION_RADIUS**2)
-#: kg; cart mass assumed for the cart servo design (two added weights, as
-#: in the twin's story units).
-CART_DESIGN_MASS = CART_MASS + 2 * CART_WEIGHT_MASS
-#: Hz and damping ratio of the cart position loop: fast enough to follow the
-#: 0-10 Hz band with compensation, slow enough that a 1 cm error asks ~4 V.
-CART_LOOP_HZ = 6.0
-CART_LOOP_ZETA = 0.7
-#: Quanser's table position-loop specification: 2 % overshoot, 0.025 s peak time.
-TABLE_OVERSHOOT = 0.02
-TABLE_PEAK_TIME = 0.025
-#: Hz; corner of the first-order low-pass on the encoder-difference velocity:
-#: well above the table loop's ~32 Hz crossover (about 9 deg of lag there).
-VELOCITY_FILTER_HZ = 200.0
-#: s; after a trip, commands are ramped linearly to zero over this time while
-#: the table holds the position where it tripped (50 samples at 1 kHz).
-TRIP_RAMP_TIME = 0.05
-#: s; accelerometer bias averaging time at start, outputs at 0 V.
-SETTLE_TIME = 0.5
+__all__ = ["Rig", "Sample"]
 
 # Which floors, which carts (free to move), and which card channels each
 # configuration uses.  In "full" (the fully physical two-story test) both carts
@@ -151,167 +36,6 @@ _FLOOR_AI = {1: AI_FLOOR1_ACC, 2: AI_FLOOR2_ACC}
 _CART_ENC = {1: ENC_CART1, 2: ENC_CART2}
 _CART_AO = {1: AO_CART1, 2: AO_CART2}
 _DI_CHANNELS = (DI_HOME, DI_LIMIT_LEFT, DI_LIMIT_RIGHT, DI_AMP_FAULT)
-
-
-class RigError(RuntimeFault, ValueError):
-    """A rig parameter is invalid (the message names it)."""
-
-
-def second_order_from_overshoot(overshoot, peak_time):
-    """Damping ratio and natural frequency of the second-order prototype.
-
-    Parameters
-    ----------
-    overshoot : float
-        Fractional step overshoot, 0 < overshoot < 1 (0.02 for 2 %).
-    peak_time : float
-        Time of the step-response peak, s (> 0).
-
-    Returns
-    -------
-    zeta, wn : float
-        ``zeta = -ln(OS) / sqrt(pi^2 + ln(OS)^2)`` and
-        ``wn = pi / (peak_time sqrt(1 - zeta^2))`` (rad/s), for
-        ``wn^2 / (s^2 + 2 zeta wn s + wn^2)``.
-    """
-    if not 0.0 < overshoot < 1.0:
-        raise RigError(f"overshoot must be in (0, 1), got {overshoot!r}")
-    if not peak_time > 0.0:
-        raise RigError(f"peak_time must be > 0 s, got {peak_time!r}")
-    lo = math.log(overshoot)
-    zeta = -lo / math.sqrt(math.pi**2 + lo**2)
-    wn = math.pi / (peak_time * math.sqrt(1.0 - zeta**2))
-    return zeta, wn
-
-
-def design_table_gains(payload=0.0, overshoot=TABLE_OVERSHOOT, peak_time=TABLE_PEAK_TIME):
-    """PD gains of the table position loop, current out (A per m, A per m/s).
-
-    The stage plus payload is a rigid mass ``M`` driven by the force
-    ``TABLE_FORCE_PER_AMP * i``.  With ``i = kp e + kd de/dt`` (``e = r - x``,
-    the derivative of the reference being the velocity feed-forward), the
-    closed loop's characteristic polynomial is ``s^2 + (Kf kd / M) s + Kf kp / M``,
-    matched to the prototype of :func:`second_order_from_overshoot`:
-    ``kp = M wn^2 / Kf`` and ``kd = 2 zeta wn M / Kf``.
-
-    Parameters
-    ----------
-    payload : float
-        Mass carried by the stage, kg (>= 0).
-    overshoot, peak_time : float
-        Specification (default Quanser's: 2 %, 0.025 s).
-
-    Returns
-    -------
-    kp, kd : float
-        A/m and A s/m.
-    """
-    if not payload >= 0.0:
-        raise RigError(f"payload must be >= 0 kg, got {payload!r}")
-    zeta, wn = second_order_from_overshoot(overshoot, peak_time)
-    mass = TABLE_STAGE_MASS + payload
-    return mass * wn**2 / TABLE_FORCE_PER_AMP, 2.0 * zeta * wn * mass / TABLE_FORCE_PER_AMP
-
-
-def design_cart_gains(mass=CART_DESIGN_MASS, hz=CART_LOOP_HZ, zeta=CART_LOOP_ZETA):
-    """PD gains of a cart position loop, volts out (V per m, V per m/s).
-
-    Plant ``m x'' = b u - c x'`` (``b = CART_FORCE_PER_VOLT``, ``c = CART_DAMPING``);
-    with ``u = kp e + kd de/dt`` the characteristic polynomial is
-    ``m s^2 + (c + b kd) s + b kp``, matched to ``wn = 2 pi hz`` and ``zeta``:
-    ``kp = m wn^2 / b`` and ``kd = (2 zeta wn m - c) / b``.
-
-    Parameters
-    ----------
-    mass : float
-        Moving cart mass, kg (> 0).
-    hz : float
-        Closed-loop natural frequency, Hz (> 0).
-    zeta : float
-        Closed-loop damping ratio (> 0); must exceed the plant's own damping.
-
-    Returns
-    -------
-    kp, kd : float
-        V/m and V s/m.
-    """
-    if not (mass > 0.0 and hz > 0.0 and zeta > 0.0):
-        raise RigError(f"cart design needs mass, hz, zeta > 0, got {mass!r}, {hz!r}, {zeta!r}")
-    wn = 2.0 * math.pi * hz
-    kd = (2.0 * zeta * wn * mass - CART_DAMPING) / CART_FORCE_PER_VOLT
-    if kd < 0.0:
-        raise RigError(f"cart design: zeta={zeta} is below the cart's own damping at {hz} Hz")
-    return mass * wn**2 / CART_FORCE_PER_VOLT, kd
-
-
-@dataclass
-class Limits:
-    """Interlock limits (all symmetric, SI).  Exceeding any one trips the rig.
-
-    Attributes
-    ----------
-    table_stroke : float
-        Measured table position and its reference, m.
-    table_ref_vel : float
-        Reference velocity (first difference), m/s.
-    table_ref_acc : float
-        Reference acceleration (second difference), m/s^2.
-    table_acc : float
-        Measured table acceleration, m/s^2 (20 % above the set-point cap).
-    floor_acc : float
-        Measured floor accelerations, m/s^2 (inside the sensors' +/-5 g).
-    cart_stroke : float
-        Measured cart positions relative to their floor and their references, m.
-    table_current : float
-        Table amplifier current command, A (the amplifier's peak).
-    cart_voltage : float
-        Cart motor voltage command including feed-forward, V.
-    max_overruns : int
-        Deadline overruns tolerated in one run; one more trips.
-    overrun_factor : float
-        A sample overruns when read-to-write compute time exceeds this many periods.
-    """
-
-    table_stroke: float = TABLE_SOFT_STROKE
-    table_ref_vel: float = TABLE_VEL_LIMIT
-    table_ref_acc: float = TABLE_ACC_LIMIT
-    table_acc: float = 1.2 * TABLE_ACC_LIMIT
-    floor_acc: float = 0.9 * FLOOR_ACCEL_RANGE
-    cart_stroke: float = CART_STROKE
-    table_current: float = TABLE_AMP_PEAK_CURRENT
-    cart_voltage: float = CART_AMP_LIMIT_V
-    max_overruns: int = 20
-    overrun_factor: float = 1.0
-
-    def __post_init__(self):
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise RigError(f"limit {f.name} must be a positive finite number, got {v!r}")
-        if self.table_stroke > TABLE_STROKE:
-            raise RigError(f"limit table_stroke = {self.table_stroke} m exceeds the mechanical stroke {TABLE_STROKE} m")
-        if self.cart_stroke > CART_TRAVEL / 2:
-            raise RigError(f"limit cart_stroke = {self.cart_stroke} m exceeds half the cart travel {CART_TRAVEL / 2} m")
-        if self.table_current > TABLE_AMP_GAIN * AO_RANGE_V or self.cart_voltage > CART_AMP_GAIN * AO_RANGE_V:
-            raise RigError("limits table_current/cart_voltage exceed what the +/-10 V DAC can command")
-
-
-@dataclass
-class Gains:
-    """Servo gains.
-
-    Attributes
-    ----------
-    table_kp, table_kd : float
-        Table PD to current: A/m and A s/m.
-    cart_kp, cart_kd : float
-        Cart PD to volts: V/m and V s/m.
-    """
-
-    table_kp: float
-    table_kd: float
-    cart_kp: float
-    cart_kd: float
 
 
 class Sample:
@@ -351,11 +75,7 @@ class Sample:
         self.ai = self.enc = self.di = ()
 
 
-def _isfinite(x):
-    return x - x == 0.0  # False for NaN and +/-inf; cheaper than a call per value
-
-
-class Rig:
+class Rig(Interlocks):
     """The Shake Table II + AMD-2 rig above a :class:`~rths_runtime.card.Card`.
 
     Parameters
@@ -368,8 +88,9 @@ class Rig:
         locked) or ``"bottom"`` (one floor = floor 1, cart 1 free).
     fs : float
         Loop rate, Hz.
-    limits : Limits or dict, optional
-        Interlock limits; a dict overrides fields of the default :class:`Limits`.
+    limits : TripLimits or dict, optional
+        Interlock limits; a dict overrides fields of the default
+        :class:`~rths_runtime.rig.interlocks.TripLimits`.
     gains : Gains or dict, optional
         Servo gains; default from :func:`design_table_gains` (with
         ``PAYLOAD_MASS[config]``) and :func:`design_cart_gains`; a dict
@@ -412,7 +133,7 @@ class Rig:
         self.card = card
         self.config = config
         self.fs = float(fs)
-        self.limits = _make(Limits, limits, "limits")
+        self.limits = _make(TripLimits, limits, "limits")
         self.gains = _make(Gains, gains, "gains", self._default_gains(config))
         self.settle = float(settle)
         self.ramp_time = float(ramp_time)
@@ -492,7 +213,7 @@ class Rig:
         Returns
         -------
         names, units : list of str
-            Calibrated SI channels (DESIGN.md names), the servo's internal
+            Calibrated SI channels (names of docs/record-format.md), the servo's internal
             signals, then the raw card channels (``ai0``, ``enc0``, ``di3``,
             ``ao0``, ``do1``...).
         """
@@ -684,16 +405,6 @@ class Rig:
                 self._trip("cart_stroke", f"cart{c}_pos", v, lim.cart_stroke, "m")
         return s
 
-    def _check_flags(self, ai, di, t):
-        for j, v in enumerate(ai):
-            if not _isfinite(v):
-                self._trip("nonfinite", f"ai{self.ai_channels[j]}", v, None, "V", t=t)
-        if di[1] or di[2]:
-            ch = DI_LIMIT_LEFT if di[1] else DI_LIMIT_RIGHT
-            self._trip("limit_switch", f"di{ch}", 1, None, "", t=t)
-        if di[3]:
-            self._trip("amp_fault", f"di{DI_AMP_FAULT}", 1, None, "", t=t)
-
     def write(self, table_ref, cart1_ref=0.0, cart2_ref=0.0, cart1_ff=0.0, cart2_ff=0.0):
         """Run the servo loops for this sample and write the card's outputs.
 
@@ -801,130 +512,6 @@ class Rig:
         """
         return self._ao[self._ao_cart[c]] * CART_AMP_GAIN
 
-    # --- trips and shutdown ------------------------------------------------------
-    def _event(self, t, kind, message, **data):
-        event = {"t": t, "kind": kind, "message": message}
-        event.update(data)
-        self.events.append(event)
-        if self.recorder is not None and not self.recorder.closed:
-            self.recorder.event(t, kind, message, **data)
-        return event
-
-    def _watchdog_trip(self):
-        self._trip("watchdog", "watchdog", WATCHDOG_TIMEOUT, WATCHDOG_TIMEOUT, "s",
-                   why="the hardware watchdog expired (the loop stalled); outputs were forced to 0 V")
-
-    def _trip(self, kind, channel, value, limit, unit, t=None, why=None):
-        if t is None:
-            t = self.sample.t
-        if why is None:
-            if limit is None:
-                why = f"{channel} = {value!r}{' ' + unit if unit else ''}"
-                why += " is not finite" if kind == "nonfinite" else " is active"
-                if kind in ("limit_switch", "amp_fault"):
-                    why = f"{'limit switch' if kind == 'limit_switch' else 'amplifier fault'} {channel} is active"
-            else:
-                why = f"{channel} = {value:.6g} {unit} exceeds the limit +/-{limit:.6g} {unit}"
-        reason = f"{kind}: {why}"
-        if self._started and self._recorded != self.sample.k and self.sample.k >= 0:
-            self._record(0.0)  # the sample that tripped, with the outputs still applied
-        self.tripped = self._event(t, "interlock", reason, trip=kind, channel=channel,
-                                   value=value, limit=limit, unit=unit)
-        if kind != "watchdog" and self._amp_on:
-            try:
-                self._ramp()
-            except CardError as exc:  # the card failed mid-ramp: zero what we still can
-                self._event(t, "card_error", f"ramp aborted: {exc}")
-        try:
-            self._safe_outputs()
-        except CardError as exc:  # the hardware watchdog remains the last line of defence
-            self._event(t, "card_error", f"could not zero the outputs: {exc}")
-            reason += f" (and the outputs could not be zeroed: {exc})"
-        path = self.recorder.path if self.recorder is not None else None
-        raise InterlockTrip(reason, t=t, record=path)
-
-    def trip(self, kind, channel, value, limit, unit, why=None):
-        """Trip the rig from an outer loop's own safety check (e.g. an instability detector).
-
-        Does exactly what a rig interlock does: records the event, ramps the
-        commands to zero, disables the amplifier and raises.
-
-        Parameters
-        ----------
-        kind : str
-            Trip type recorded in the event, e.g. ``"instability"``.
-        channel : str
-            Signal that tripped, e.g. ``"num_energy"``.
-        value : float
-            Its value at the trip, in ``unit``.
-        limit : float or None
-            The limit it passed, in ``unit`` (None when there is no single limit).
-        unit : str
-            SI unit of ``value`` and ``limit``.
-        why : str, optional
-            One-line explanation; default built from the other fields.
-
-        Raises
-        ------
-        InterlockTrip
-            Always, after the outputs are safe.
-        """
-        self._trip(kind, channel, value, limit, unit, why=why)
-
-    def _ramp(self):
-        """Hold the present positions with PD authority fading linearly to 0."""
-        card = self.card
-        g = self.gains
-        s = self.sample
-        n = max(1, int(round(self.ramp_time * self.fs)))
-        hold = s.table_pos
-        hold_cart = {c: (s.cart1_pos if c == 1 else s.cart2_pos) for c in self._ao_cart}
-        peak = self.limits.table_current
-        vpeak = self.limits.cart_voltage
-        ao = self._ao
-        for j in range(1, n + 1):
-            scale = 1.0 - j / n
-            ai, enc, di = card.read_sample()
-            self._k = s.k + 1  # the next sample index, whether or not write() counted the last one
-            self._calibrate(ai, enc, di)
-            # Saturation is acceptable here (and only here): the command is
-            # going to zero anyway and the trip is already recorded.
-            i = scale * (g.table_kp * (hold - s.table_pos) - g.table_kd * s.table_vel)
-            i = max(-peak, min(peak, i)) if _isfinite(i) else 0.0
-            self._current = i
-            self._table_cmd = hold
-            ao[0] = i / TABLE_AMP_GAIN
-            for c, k in self._ao_cart.items():
-                x, v = (s.cart1_pos, s.cart1_vel) if c == 1 else (s.cart2_pos, s.cart2_vel)
-                u = scale * (g.cart_kp * (hold_cart[c] - x) - g.cart_kd * v)
-                ao[k] = max(-vpeak, min(vpeak, u)) if _isfinite(u) else 0.0
-                self._cart_ref[c] = hold_cart[c]
-                self._cart_ff[c] = 0.0
-            card.write_analog(self.ao_channels, ao)
-            ok = card.watchdog_reload()
-            self._record(0.0)
-            if not ok:
-                break
-        self.samples = self._k + 1
-
-    def _safe_outputs(self):
-        """Zero every output and disable the amplifier, clearing an expired watchdog if needed."""
-        card = self.card
-        zeros = [0.0] * len(self.ao_channels)
-        for i in range(len(self._ao)):
-            self._ao[i] = 0.0
-        self._current = 0.0
-        try:
-            card.write_analog(self.ao_channels, zeros)
-            card.write_digital([DO_AMP_ENABLE], [0])
-        except CardError:
-            # An expired watchdog locks the outputs (already at its 0 V / disabled
-            # expiration state); clear it and write the safe state explicitly.
-            card.watchdog_clear()
-            card.write_analog(self.ao_channels, zeros)
-            card.write_digital([DO_AMP_ENABLE], [0])
-        self._amp_on = False
-
     def summary(self):
         """Run statistics: samples, overruns, worst compute time (s), events, trip."""
         return {
@@ -987,7 +574,7 @@ class Rig:
 
 
 def _make(cls, spec, what, default=None):
-    """Build a Limits/Gains from None, an instance, or a dict of overrides."""
+    """Build a TripLimits/Gains from None, an instance, or a dict of overrides."""
     if spec is None:
         return default if default is not None else cls()
     if isinstance(spec, cls):

@@ -1,4 +1,4 @@
-"""The runtime bundle: a versioned, sealed, plain-JSON description of what to run.
+"""The filter bundle: a versioned, sealed, plain-JSON table of compensator filters.
 
 Loading uses :func:`json.loads` only (no ``eval``, no pickle, no imports named
 by the file), so a bundle can never execute code.  A loaded bundle has been
@@ -22,13 +22,11 @@ Document layout (schema 1)::
         }
       },
       "provenance": {...},               # free JSON about the whole bundle
-      "sha256": "<hex>"                  # seal, see below
+      "sha256": "<hex>"                  # seal, see below (same for every kind)
     }
 
-The seal is the SHA-256 of the canonical JSON of the document without its
-``sha256`` key: ``json.dumps(doc, sort_keys=True, separators=(",", ":"),
-ensure_ascii=True, allow_nan=False)`` encoded as UTF-8.  Any other top-level
-key a later kind adds is covered by the seal automatically.
+The seal (``sha256``) and the canonical form are those of every bundle
+(:mod:`rths_runtime.bundle.seal`).
 
 Extending: a new kind adds its name and a validator to ``_KIND_VALIDATORS``;
 the ``filters`` table, when present, is checked the same way for every kind.
@@ -37,33 +35,18 @@ the ``filters`` table, when present, is checked the same way for every kind.
 from __future__ import annotations
 
 import cmath
-import hashlib
 import json
 import math
 from pathlib import Path
 
+from rths_runtime.dsp.sos import SosFilter
 from rths_runtime.errors import BundleError
-from rths_runtime.filters import SosFilter
 
-__all__ = [
-    "SCHEMA_VERSION",
-    "KINDS",
-    "FilterSpec",
-    "Bundle",
-    "canonical_json",
-    "seal",
-    "filter_bundle",
-    "dumps_bundle",
-    "write_bundle",
-    "loads_bundle",
-    "load_bundle",
-]
+from .seal import (FS_RTOL, SCHEMA_VERSION, check_schema, check_seal, fail, parse_bundle_json, plain_json,
+                   read_bundle_text, seal)
 
-SCHEMA_VERSION = 1
-#: Relative tolerance on the sample rate when checking a bundle against the loop's rate.
-FS_RTOL = 1e-9
-#: Largest bundle file read, bytes (a filter bundle is a few kB).
-MAX_BYTES = 16 * 1024 * 1024
+__all__ = ["KINDS", "FilterSpec", "Bundle", "filter_bundle", "dumps_bundle", "write_bundle", "loads_bundle",
+           "load_bundle"]
 
 
 class FilterSpec:
@@ -95,7 +78,7 @@ class FilterSpec:
         self.provenance = provenance
 
     def make(self):
-        """A fresh :class:`rths_runtime.filters.SosFilter` with zero state."""
+        """A fresh :class:`rths_runtime.dsp.SosFilter` with zero state."""
         return SosFilter(self.sos)
 
     def __repr__(self):
@@ -172,80 +155,23 @@ def _sos_tuple(rows):
     return tuple(tuple(float(v) for v in row) for row in rows)
 
 
-# --- canonical form and seal --------------------------------------------------
-
-def canonical_json(document):
-    """Canonical JSON text of ``document`` without its ``sha256`` key (the text that is hashed).
-
-    Parameters
-    ----------
-    document : dict
-        Bundle document of plain JSON values (dicts, lists, str, finite
-        int/float, bool, None); a ``sha256`` key, if present, is left out.
-
-    Returns
-    -------
-    str
-        ``json.dumps`` with sorted keys, no whitespace (``","`` and ``":"``
-        separators) and ASCII-only escapes.
-
-    Raises
-    ------
-    ValueError
-        When a number is not finite.
-    TypeError
-        When a value is not plain JSON (e.g. a numpy scalar).
-    """
-    body = {k: v for k, v in document.items() if k != "sha256"}
-    return json.dumps(body, sort_keys=True, separators=(",", ":"), ensure_ascii=True, allow_nan=False)
-
-
-def _digest(document):
-    return hashlib.sha256(canonical_json(document).encode("utf-8")).hexdigest()
-
-
-def seal(document):
-    """Return a copy of ``document`` with its ``sha256`` seal set.
-
-    Parameters
-    ----------
-    document : dict
-        Bundle document of plain JSON values; an existing ``sha256`` key is
-        replaced.  It is not modified (the copy is shallow).
-
-    Returns
-    -------
-    dict
-        The document with ``sha256`` set to the lowercase hex SHA-256 of the
-        UTF-8 encoded :func:`canonical_json` of its other keys.
-    """
-    out = dict(document)
-    out.pop("sha256", None)
-    out["sha256"] = _digest(out)
-    return out
-
-
 # --- validation -----------------------------------------------------------------
-
-def _fail(source, message):
-    raise BundleError(f"{source}: {message}")
-
 
 def _check_number(source, value, where):
     # bool is an int subclass; true/false is never a valid coefficient.
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        _fail(source, f"{where} must be a number, got {type(value).__name__}")
+        fail(source, f"{where} must be a number, got {type(value).__name__}")
     if not math.isfinite(value):
-        _fail(source, f"{where} must be finite, got {value!r}")
+        fail(source, f"{where} must be finite, got {value!r}")
     return float(value)
 
 
 def _check_signal(source, value, where):
     if not isinstance(value, dict) or not isinstance(value.get("name"), str) or not isinstance(
             value.get("unit"), str):
-        _fail(source, f"{where} must be an object with string fields 'name' and 'unit'")
+        fail(source, f"{where} must be an object with string fields 'name' and 'unit'")
     if not value["name"]:
-        _fail(source, f"{where}.name must not be empty")
+        fail(source, f"{where}.name must not be empty")
 
 
 def _section_poles(a1, a2):
@@ -260,40 +186,40 @@ def _fmt_pole(pole):
 
 def _check_sos(source, rows, where):
     if not isinstance(rows, list) or not rows:
-        _fail(source, f"{where} must be a non-empty list of sections")
+        fail(source, f"{where} must be a non-empty list of sections")
     for i, row in enumerate(rows):
         if not isinstance(row, list) or len(row) != 6:
-            _fail(source, f"{where}[{i}] must be a list of 6 coefficients [b0, b1, b2, a0, a1, a2]")
+            fail(source, f"{where}[{i}] must be a list of 6 coefficients [b0, b1, b2, a0, a1, a2]")
         b0, b1, b2, a0, a1, a2 = (_check_number(source, v, f"{where}[{i}][{j}]") for j, v in enumerate(row))
         if a0 != 1.0:
-            _fail(source, f"{where}[{i}] must have a0 == 1 (scipy sosfilt convention), got {a0!r}")
+            fail(source, f"{where}[{i}] must have a0 == 1 (scipy sosfilt convention), got {a0!r}")
         for pole in _section_poles(a1, a2):
             if abs(pole) >= 1.0:
-                _fail(source, f"{where}[{i}] is unstable: pole {_fmt_pole(pole)} has |z| = {abs(pole):.6g} >= 1")
+                fail(source, f"{where}[{i}] is unstable: pole {_fmt_pole(pole)} has |z| = {abs(pole):.6g} >= 1")
 
 
 def _check_filters(source, filters):
     if not isinstance(filters, dict):
-        _fail(source, "'filters' must be an object mapping names to filters")
+        fail(source, "'filters' must be an object mapping names to filters")
     for name, spec in filters.items():
         where = f"filters[{name!r}]"
         if not isinstance(spec, dict):
-            _fail(source, f"{where} must be an object")
+            fail(source, f"{where} must be an object")
         for key in ("sos", "input", "output"):
             if key not in spec:
-                _fail(source, f"{where} lacks the field {key!r}")
+                fail(source, f"{where} lacks the field {key!r}")
         _check_sos(source, spec["sos"], f"{where}.sos")
         _check_signal(source, spec["input"], f"{where}.input")
         _check_signal(source, spec["output"], f"{where}.output")
         if "provenance" in spec and not isinstance(spec["provenance"], dict):
-            _fail(source, f"{where}.provenance must be an object")
+            fail(source, f"{where}.provenance must be an object")
 
 
 def _validate_filter_kind(source, document):
     if "filters" not in document:
-        _fail(source, "a 'filter' bundle needs a 'filters' object")
+        fail(source, "a 'filter' bundle needs a 'filters' object")
     if not document["filters"]:
-        _fail(source, "a 'filter' bundle needs at least one filter")
+        fail(source, "a 'filter' bundle needs at least one filter")
 
 
 #: Kind name -> validator(source, document) for the parts specific to that kind.
@@ -301,30 +227,22 @@ _KIND_VALIDATORS = {"filter": _validate_filter_kind}
 KINDS = tuple(_KIND_VALIDATORS)
 
 
-def _validate(document, source, fs=None, kind=None, check_seal=True):
-    if not isinstance(document, dict):
-        _fail(source, "a bundle must be a JSON object")
-    schema = document.get("schema")
-    if isinstance(schema, bool) or schema != SCHEMA_VERSION:
-        _fail(source, f"unknown schema {schema!r} (this runtime reads schema {SCHEMA_VERSION})")
+def _validate(document, source, fs=None, kind=None, sealed=True):
+    check_schema(document, source)
     doc_kind = document.get("kind")
     if doc_kind not in _KIND_VALIDATORS:
-        _fail(source, f"unknown kind {doc_kind!r} (known: {', '.join(KINDS)})")
+        fail(source, f"unknown kind {doc_kind!r} (known: {', '.join(KINDS)})")
     if kind is not None and doc_kind != kind:
-        _fail(source, f"is a {doc_kind!r} bundle, expected {kind!r}")
-    if check_seal:
-        stored = document.get("sha256")
-        if not isinstance(stored, str):
-            _fail(source, "has no 'sha256' seal")
-        if stored != _digest(document):
-            _fail(source, "SHA-256 seal does not match the content (corrupted or edited by hand)")
+        fail(source, f"is a {doc_kind!r} bundle, expected {kind!r}")
+    if sealed:
+        check_seal(document, source)
     bundle_fs = _check_number(source, document.get("fs", "missing"), "fs")
     if bundle_fs <= 0.0:
-        _fail(source, f"fs must be > 0 Hz, got {bundle_fs!r}")
+        fail(source, f"fs must be > 0 Hz, got {bundle_fs!r}")
     if fs is not None and abs(bundle_fs - fs) > FS_RTOL * abs(fs):
-        _fail(source, f"sample rate {bundle_fs:g} Hz differs from the loop's {fs:g} Hz")
+        fail(source, f"sample rate {bundle_fs:g} Hz differs from the loop's {fs:g} Hz")
     if "provenance" in document and not isinstance(document["provenance"], dict):
-        _fail(source, "'provenance' must be an object")
+        fail(source, "'provenance' must be an object")
     if "filters" in document:
         _check_filters(source, document["filters"])
     _KIND_VALIDATORS[doc_kind](source, document)
@@ -358,12 +276,7 @@ def filter_bundle(fs, filters, provenance=None):
         "filters": filters,
         "provenance": provenance or {},
     }
-    try:
-        # Round trip so the object hashed is exactly what a reader will parse.
-        document = json.loads(json.dumps(document, allow_nan=False))
-    except (TypeError, ValueError) as exc:
-        raise BundleError(f"<new bundle>: not plain finite JSON: {exc}") from exc
-    document = seal(document)
+    document = seal(plain_json(document, "<new bundle>"))
     _validate(document, "<new bundle>")
     return document
 
@@ -419,10 +332,6 @@ def write_bundle(path, document):
 
 # --- loading ------------------------------------------------------------------
 
-def _reject_constant(name):
-    raise ValueError(f"non-finite number {name} is not allowed")
-
-
 def loads_bundle(text, fs=None, kind=None, source="<string>"):
     """Parse and check a bundle from JSON text.
 
@@ -441,11 +350,7 @@ def loads_bundle(text, fs=None, kind=None, source="<string>"):
     -------
     Bundle
     """
-    try:
-        document = json.loads(text, parse_constant=_reject_constant)
-    except (ValueError, RecursionError) as exc:
-        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise BundleError(f"{source}: not valid bundle JSON ({first})") from None
+    document = parse_bundle_json(text, source)
     _validate(document, source, fs=fs, kind=kind)
     return Bundle(document, source)
 
@@ -473,15 +378,4 @@ def load_bundle(path, fs=None, kind=None):
         non-finite or malformed numbers, unstable sections, or a broken seal;
         the one-line message starts with the file name.
     """
-    source = str(path)
-    try:
-        raw = Path(path).read_bytes()
-    except OSError as exc:
-        raise BundleError(f"{source}: cannot read ({exc.strerror or exc})") from None
-    if len(raw) > MAX_BYTES:
-        raise BundleError(f"{source}: {len(raw)} bytes is larger than the {MAX_BYTES}-byte limit for a bundle")
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError:
-        raise BundleError(f"{source}: not UTF-8 text") from None
-    return loads_bundle(text, fs=fs, kind=kind, source=source)
+    return loads_bundle(read_bundle_text(path), fs=fs, kind=kind, source=str(path))

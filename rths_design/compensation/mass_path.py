@@ -1,0 +1,280 @@
+"""Realization 2's mass path and the cart's drift filter: designs, sensor model and the loop-gain check.
+
+The mass path feeds the measured floor-1 acceleration back as the cart's
+inertial force ``(m_AMD + dm) K_m a1`` (docs/rths-loops.md).  With the
+floor accelerometer ``H_s`` (:func:`sensor_model`) in the path, the loop is
+neutral: its high-frequency loop gain ``(m_AMD + dm) / p |K_m H_s|``
+(:func:`path_hf_gain` times the mass ratio) must stay below
+:data:`MAX_NEUTRAL_GAIN`, or every delay destabilizes it.  ``K_m`` is either
+the first-order lead :func:`mass_path_lead` or the convex-optimal design
+:func:`mass_path_compensator`.  The cart's drift filter
+(:func:`drift_filter`) turns the relative acceleration into the position,
+velocity and acceleration the cart follows, with the drift washed out.
+
+Units: SI (s, Hz, kg); filters in ``scipy.signal.sosfilt`` second-order
+sections.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy import signal
+
+from rths_design.compensation.statespace import discretize_model, prediction_row
+from rths_design.errors import InputError
+
+__all__ = [
+    "DEFAULT_WASHOUT_HZ",
+    "DEFAULT_DRIFT_HZ",
+    "MAX_NEUTRAL_GAIN",
+    "MASS_LOOP_GAIN",
+    "MASS_BAND",
+    "MASS_NOISE_GAIN_DB",
+    "MASS_HF_START",
+    "MASS_SENSOR_SPREAD",
+    "mass_path_lead",
+    "sensor_model",
+    "mass_path_compensator",
+    "drift_filter",
+    "path_hf_gain",
+]
+
+#: Hz; corner ``w / 2 pi`` of the cart's drift filter ``D(s) = s^2 (s^2 + 4 w s + 6 w^2) / (s + w)^4``.
+#: 0.1 Hz rather than 0.2 Hz: the in-band error ``4 (w / omega)^3`` is 8 times smaller and mode 1's added
+#: damping nearly vanishes (twin NRMSE 6-13 % instead of ~20 %), but a bias ``b`` in the cart's relative
+#: acceleration offsets it by ``6 b / w^2``, 4 times more: the rig must average the accelerometer bias
+#: for about 2 s at start (``rths_runtime.loops.R2_SETTLE``), see docs/rths-loops.md.
+DEFAULT_WASHOUT_HZ = 0.1
+#: Hz; natural frequency of the weak cart position loop that removes drift.
+DEFAULT_DRIFT_HZ = 0.3
+#: Largest accepted high-frequency loop gain of the Realization 2 mass path.
+MAX_NEUTRAL_GAIN = 0.95
+#: High-frequency loop gain ``(m_AMD + dm) / p |K_m H_s|`` the automatic mass-path compensator is designed to.
+MASS_LOOP_GAIN = 0.93
+#: Band (Hz) over which the automatic mass-path compensator is optimal: it holds both modes (1.32, 3.58 Hz).
+MASS_BAND = (0.1, 5.0)
+#: Bound on the automatic mass-path compensator's own gain (dB): the accelerometer noise it passes to the cart.
+MASS_NOISE_GAIN_DB = 20.0
+#: Above this frequency (Hz) the mass path counts as high frequency (twice :data:`MASS_BAND`'s upper edge).
+MASS_HF_START = 10.0
+#: The automatic mass-path compensator's loop-gain bound also holds for an accelerometer this much faster.
+MASS_SENSOR_SPREAD = 0.1
+
+
+
+def mass_path_lead(delay, fs, max_gain):
+    """First-order lead ``(1 + s T1) / (1 + s T2)`` for the Realization 2 mass path, as one SOS row.
+
+    Parameters
+    ----------
+    delay : float
+        Delay to compensate at low frequency, s (``T1 - T2``).
+    fs : float
+        Loop rate, Hz (Tustin discretization).
+    max_gain : float
+        High-frequency gain ``T1 / T2`` (> 1): the neutral loop gain is this
+        times ``(m_AMD + dm) / p``, which must stay below 1.
+
+    Returns
+    -------
+    list of list of float
+        ``[[b0, b1, 0, 1, a1, 0]]`` in ``scipy.signal.sosfilt`` convention.
+    """
+    if not delay > 0 or not max_gain > 1:
+        raise InputError(f"mass_path_lead: need delay > 0 s and max_gain > 1, got {delay!r}, {max_gain!r}")
+    t2 = delay / (max_gain - 1.0)
+    t1 = max_gain * t2
+    k = 2.0 * fs
+    b0, b1 = (1 + k * t1), (1 - k * t1)
+    a0, a1 = (1 + k * t2), (1 - k * t2)
+    return [[b0 / a0, b1 / a0, 0.0, 1.0, a1 / a0, 0.0]]
+
+
+def sensor_model(delay, zeta=0.7):
+    """Floor accelerometer model ``w^2 / (s^2 + 2 zeta w s + w^2)`` with DC group delay ``delay``.
+
+    The capacitive floor accelerometers (and the twin's) are second-order
+    low-passes; their delay in the band is ``2 zeta / w``, which is what
+    :func:`delays_from_record` identifies, so ``w = 2 zeta / delay``.
+
+    Parameters
+    ----------
+    delay : float
+        Identified sensor delay, s (>= 0); 0 gives a flat sensor (gain 1).
+    zeta : float
+        Damping ratio of the low-pass (> 0; 0.7 on the twin).
+
+    Returns
+    -------
+    control.TransferFunction
+        Continuous, unit DC gain.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> H = sensor_model(2 * 0.7 / (2 * np.pi * 50))
+    >>> round(float(np.sqrt(H.den[0][0][-1]) / (2 * np.pi)), 6)
+    50.0
+    """
+    import control as ct
+
+    if not (math.isfinite(delay) and delay >= 0) or not (math.isfinite(zeta) and zeta > 0):
+        raise InputError(f"sensor_model: need delay >= 0 s and zeta > 0, got {delay!r}, {zeta!r}")
+    if delay == 0:
+        return ct.tf([1.0], [1.0], dt=0)
+    w = 2.0 * zeta / delay
+    return ct.tf([w * w], [1.0, 2.0 * zeta * w, w * w])
+
+
+def mass_path_compensator(sensor_delay, actuator_delay, fs, max_path_gain, *, sensor_zeta=0.7, band=MASS_BAND,
+                          hf_start=MASS_HF_START, noise_gain_db=MASS_NOISE_GAIN_DB, pole_hz=100.0, n_poles=3,
+                          sensor_spread=MASS_SENSOR_SPREAD):
+    """Convex-optimal mass-path compensator ``K_m`` for Realization 2 (``mass=auto``).
+
+    The mass path feeds the measured floor acceleration back as the cart's
+    inertial force ``(m_AMD + dm) K_m a1``; the path it must cancel is the
+    accelerometer ``H_s`` (:func:`sensor_model`) and the cart's force delay
+    ``exp(-s actuator_delay)``.  With ``n_poles`` fixed real poles at
+    ``pole_hz`` (matched), the numerator minimises the worst-case error
+    ``|K_m H_s exp(-s tau_a) - 1|`` over ``band`` subject to unit DC gain,
+    ``|K_m H_s| <= max_path_gain`` from ``hf_start`` to Nyquist (the
+    neutral-loop bound: the loop gain there is ``(m_AMD + dm) / p`` times
+    this) and ``|K_m| <= noise_gain_db`` there
+    (:func:`rths_design.compensation.design_convex_discrete`).
+
+    A phase error ``phi`` of this path at a mode acts as a damper
+    ``(m_AMD + dm) omega phi`` on the floor and a gain error as a mass, so the
+    band error matters more than for an open-loop compensator.  Against the
+    first-order lead (:func:`mass_path_lead`) with the same loop gain bound the
+    error at 3.58 Hz drops from 5.6 % / -1.6 deg to 1.1 % / -1.0 deg (the
+    lead's gain rises through the band; -0.7 deg without ``sensor_spread``),
+    because the sensor's roll-off above 50 Hz leaves room for ``K_m`` to rise
+    there instead.
+
+    Parameters
+    ----------
+    sensor_delay, actuator_delay : float
+        s; the sensor delay sets the accelerometer model.
+    fs : float
+        Loop rate, Hz.
+    max_path_gain : float
+        Bound on ``|K_m H_s|`` above ``hf_start`` (linear, > 1).
+    sensor_zeta : float
+        Damping of the accelerometer model.
+    band : (float, float)
+        Hz.
+    hf_start : float
+        Hz.
+    noise_gain_db : float
+        Bound on ``|K_m|`` above ``hf_start``, dB.
+    pole_hz : float
+        The fixed poles' frequency, Hz.
+    n_poles : int
+        Number of fixed poles (the numerator has ``n_poles + 2`` taps).
+    sensor_spread : float
+        The path bound also holds for a sensor up to this fraction faster
+        than the model (``|K_m|`` rises where the sensor rolls off, so a
+        faster sensor than modelled raises the loop gain: with 0 a sensor
+        10 % faster already takes the loop gain from 0.93 to 1.10, neutral
+        and unstable at any delay).  A slower sensor only lowers it.
+
+    Returns
+    -------
+    sos : list of list of float
+        Sections in ``scipy.signal.sosfilt`` convention.
+    info : dict
+        The design's residuals and gains (``design_convex_discrete``'s ``info``).
+    """
+    from rths_design.compensation.convex import design_convex_discrete, laguerre_poles
+
+    if not max_path_gain > 1:
+        raise InputError(f"mass_path_compensator: max_path_gain must be > 1, got {max_path_gain!r}")
+    if not (math.isfinite(sensor_spread) and 0 <= sensor_spread < 1):
+        raise InputError(f"mass_path_compensator: sensor_spread must be in [0, 1), got {sensor_spread!r}")
+    fast = sensor_model(sensor_delay / (1.0 + sensor_spread), sensor_zeta)
+    D = design_convex_discrete(sensor_model(sensor_delay, sensor_zeta), float(actuator_delay), band, fs,
+                               poles=laguerre_poles(pole_hz, n_poles), n_taps=n_poles + 2,
+                               max_hf_gain_db=noise_gain_db, hf_start=hf_start,
+                               path_gain_db=20 * math.log10(max_path_gain), path_start=hf_start,
+                               path_plants=[(fast, float(actuator_delay))])
+    return [list(map(float, row)) for row in np.asarray(D.sos)], D.info
+
+
+
+def drift_filter(washout_hz, fs):
+    """The cart's drift filter as a discrete state-space block (relative acceleration in).
+
+    ``D(s) = s^2 (s^2 + 4 w s + 6 w^2) / (s + w)^4`` with ``w = 2 pi
+    washout_hz``: ``D - 1 = -(4 w^3 s + w^4) / (s + w)^4``, so inside the band
+    it differs from 1 only at third order in ``w / omega`` (no added damping),
+    and a constant input offsets the position by ``6 / w^2`` times it.
+    Outputs: ``x = D / s^2`` (m per m/s^2), ``v = D / s``, ``a = D``;
+    discretized exactly for a held input (zero-order hold).
+
+    Parameters
+    ----------
+    washout_hz : float
+        Corner ``w / 2 pi``, Hz.
+    fs : float
+        Loop rate, Hz.
+
+    Returns
+    -------
+    dict
+        ``{"A", "B", "outputs": {"x", "v", "a"}}`` for the bundle's ``cart.drift``.
+    """
+    if not 0 < washout_hz < fs / 2:
+        raise InputError(f"washout_hz must be in (0, fs/2), got {washout_hz!r}")
+    w = 2 * math.pi * washout_hz
+    num = [1.0, 4 * w, 6 * w * w]
+    den = np.poly([-w] * 4)
+    # controllable canonical form of x = num/den a; v = s x, a = s^2 x
+    A = np.zeros((4, 4))
+    A[:3, 1:] = np.eye(3)
+    A[3, :] = -den[1:][::-1]
+    B = np.zeros((4, 1))
+    B[3, 0] = 1.0
+    cx = np.array([num[2], num[1], num[0], 0.0])
+    cv = np.array([0.0, num[2], num[1], num[0]])
+    # s^2 x = s * (cv . z): shift once more, using z4' = -den z + a
+    ca = np.array([0.0, 0.0, num[2], num[1]]) + num[0] * A[3, :]
+    da = num[0] * 1.0
+    Ad, Bd = discretize_model(A, B, fs, "zoh")
+    dt = 1.0 / fs
+    out = {}
+    for name, c, d in (("x", cx, 0.0), ("v", cv, 0.0), ("a", ca, da)):
+        cp, dp = prediction_row(A, B, c, [d], -0.5 * dt)  # held input: evaluate at the interval's middle
+        out[name] = {"C": [float(v) for v in cp], "D": [float(v) for v in dp], "horizon": -0.5 * dt}
+    return {"A": Ad.tolist(), "B": Bd.tolist(), "outputs": out, "washout_hz": float(washout_hz),
+            "form": "s^2 (s^2 + 4 w s + 6 w^2) / (s + w)^4"}
+
+
+def path_hf_gain(sos, fs, f_lo, sensor=None):
+    """Largest gain of a discrete filter (times a sensor model) above a frequency: ``max |K H_s|``.
+
+    Parameters
+    ----------
+    sos : array_like
+        Sections in ``scipy.signal.sosfilt`` convention.
+    fs : float
+        Sample rate, Hz.
+    f_lo : float
+        Lowest frequency considered, Hz (up to Nyquist).
+    sensor : control.LTI, optional
+        Continuous sensor ahead of the filter (:func:`sensor_model`); its
+        magnitude multiplies the filter's.
+
+    Returns
+    -------
+    float
+        ``max |K(e^{j w T}) H_s(j w)|`` (-).
+    """
+    f = np.linspace(f_lo, fs / 2, 2000)
+    _, h = signal.sosfreqz(np.asarray(sos, float), worN=f, fs=fs)
+    g = np.abs(h)
+    if sensor is not None:
+        g = g * np.abs(np.asarray(sensor(2j * np.pi * f), complex).ravel())
+    return float(np.max(g))
+

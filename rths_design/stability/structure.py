@@ -1,0 +1,139 @@
+"""Shear-building stories: the reference structure of a test, its base shear and its FRF.
+
+Floor 1 is at the bottom; displacements are relative to the ground (table),
+accelerations absolute, SI units.  The story shear of the part above a floor
+is ``V_s = sum_i m_i a_i`` (paper eq. 6.1).
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import numpy as np
+
+from rths_design.errors import InputError
+from rths_design.stability._lti import check_finite
+
+__all__ = ["Stories", "twin_structure", "reference_frf"]
+
+
+@dataclass(frozen=True)
+class Stories:
+    """Shear-building stories, floor 1 at the bottom (SI units).
+
+    Compatible with :class:`rths_design.sysid.building.ShearBuilding` (same
+    attribute names), which can be passed wherever a ``Stories`` is accepted.
+
+    Attributes
+    ----------
+    masses : tuple of float
+        Floor masses (kg).
+    stiffness : tuple of float
+        Story stiffnesses (N/m).
+    damping : tuple of float
+        Story dashpots (N s/m).
+    """
+
+    masses: tuple
+    stiffness: tuple
+    damping: tuple
+
+    def __post_init__(self):
+        n = len(self.masses)
+        for name in ("masses", "stiffness", "damping"):
+            vals = np.asarray(check_finite(name, getattr(self, name)), float)
+            if vals.size != n:
+                raise InputError(f"{name}: need {n} values (one per story), got {vals.size}")
+            if np.any(vals < 0) or (name != "damping" and np.any(vals <= 0)):
+                raise InputError(f"{name}: must be positive, got {vals.tolist()}")
+            object.__setattr__(self, name, tuple(float(v) for v in vals))
+
+
+def _as_stories(obj, name="structure") -> Stories:
+    if isinstance(obj, Stories):
+        return obj
+    try:
+        return Stories(tuple(np.ravel(obj.masses)), tuple(np.ravel(obj.stiffness)),
+                       tuple(np.ravel(obj.damping)))
+    except AttributeError as exc:
+        raise InputError(f"{name}: expected Stories or an object with masses, stiffness, "
+                         f"damping; got {type(obj).__name__}") from exc
+
+
+@functools.lru_cache(maxsize=1)
+def twin_structure():
+    """Nominal two-story structure of the twin and the rig's floor-1 mass budget.
+
+    Returns
+    -------
+    stories : Stories
+        Reference (fully physical) two-story building, from
+        :class:`rths_runtime.twin.params.TwinParams` (``m1 = plate + cart +
+        base``, ``m2 = plate + cart``).
+    masses : dict
+        ``plate`` floor plate, ``cart`` AMD-2 cart (``m_AMD``), ``base``
+        upper unit's base plate (the ``dm`` missing in Realization 2), kg.
+    """
+    from rths_runtime.twin.params import TwinParams
+
+    p = TwinParams()
+    m1 = p.plate_mass + p.cart_mass + p.base_mass
+    m2 = p.plate_mass + p.cart_mass
+    stories = Stories((m1, m2), (p.k1, p.k2), (p.c1, p.c2))
+    # cached: the twin derives its damping iteratively; callers must not mutate
+    return stories, {"plate": p.plate_mass, "cart": p.cart_mass, "base": p.base_mass}
+
+
+def _shear_transfer(top: Stories) -> tuple:
+    """Base absolute acceleration -> base shear ``V_s = sum m_i a_i`` (N per m/s^2)."""
+    m = np.asarray(top.masses); k = np.asarray(top.stiffness); c = np.asarray(top.damping)
+    n = m.size
+    K = _story_matrix(k); C = _story_matrix(c)
+    Minv = np.diag(1.0 / m)
+    lower = np.hstack([-Minv @ K, -Minv @ C])           # absolute accelerations
+    A = np.vstack([np.hstack([np.zeros((n, n)), np.eye(n)]), lower])
+    B = np.concatenate([np.zeros(n), -np.ones(n)])[:, None]
+    Cout = np.vstack([m @ lower, lower])
+    return A, B, Cout, np.zeros((n + 1, 1))
+
+
+def _story_matrix(v):
+    n = len(v)
+    K = np.zeros((n, n))
+    for i in range(n):
+        K[i, i] += v[i]
+        if i + 1 < n:
+            K[i, i] += v[i + 1]
+            K[i, i + 1] = K[i + 1, i] = -v[i + 1]
+    return K
+
+
+def reference_frf(structure, f_hz) -> dict:
+    """Floor accelerations per unit ground acceleration of the physical building.
+
+    Parameters
+    ----------
+    structure : Stories
+        The building.
+    f_hz : array_like
+        Frequencies (Hz).
+
+    Returns
+    -------
+    dict
+        ``floor1``, ``floor2``, ... complex arrays (-).
+    """
+    st = _as_stories(structure)
+    f = np.asarray(check_finite("f_hz", f_hz), float)
+    m = np.asarray(st.masses)
+    K = _story_matrix(st.stiffness); C = _story_matrix(st.damping)
+    out = {f"floor{i + 1}": np.empty(f.size, complex) for i in range(m.size)}
+    for j, fj in enumerate(f):
+        s = 2j * np.pi * fj
+        # relative x: (M s^2 + C s + K) x = -M 1 a_g; absolute a = s^2 x + a_g
+        x = np.linalg.solve(np.diag(m) * s ** 2 + C * s + K, -m)
+        a = s ** 2 * x + 1.0
+        for i in range(m.size):
+            out[f"floor{i + 1}"][j] = a[i]
+    return out

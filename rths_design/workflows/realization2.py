@@ -1,0 +1,426 @@
+"""Realization 2 on twin ``bottom`` (proposed by the paper) against the full test, and its delay margin on the twin.
+
+Step 7 of the demo.  The physical bottom story stands on the table, the
+identified top story is numerical, its shear applied by cart 1 (the standard
+path: ``mass=auto`` convex mass-path compensator, 0.1 Hz washout, 2 s
+start-up bias average).  :func:`realization2_design` builds the bundle and
+the loop model of the same identified parts; the test is compared with the
+full twin played with the same table command (BLWN modes and peaks, the
+paper's earthquakes scaled by the pre-run check), and the drive model's
+predicted delay margin is checked on the twin (:func:`onset_check`): the
+free vibration decays with extra floor-1 sensor delay at
+:data:`ONSET_FACTORS` ``[0]`` of it, diverges at ``[1]``, and a run with
+:data:`DETECTOR_DELAY` shows the instability detector stopping a diverging
+test.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from rths_design.workflows.common import (FS, PAPER, aligned_numerical, fit_rths_scale, floor_errors,
+                                          ground_acceleration, modes_and_peaks, paper_earthquakes, plot_frfs,
+                                          plot_pair, relative, run_entry, run_rths)
+
+__all__ = ["ONSET_FACTORS", "DETECTOR_DELAY", "GROWTH_THRESHOLD", "Realization2Design", "realization2_design",
+           "energy_growth", "run_delayed", "onset_check", "realization2_floors", "step_realization2"]
+
+#: Extra floor-1 accelerometer delays of the onset check, as fractions of the predicted margin.
+ONSET_FACTORS = (0.9, 1.1)
+#: Extra floor-1 accelerometer delay of the detector check (s): about 2.5 times the margin.
+DETECTOR_DELAY = 0.02
+#: Envelope growth rate (1/s) of the free-vibration energy above which a run counts as diverging
+#: (as tests/test_realization2.py judges the onset: bounded friction limit cycles stay below it).
+GROWTH_THRESHOLD = 0.05
+
+
+@dataclass
+class Realization2Design:
+    """What :func:`realization2_design` computed.
+
+    Attributes
+    ----------
+    bundle : TestBundle
+        The bundle, loaded (written to ``bundles/r2_test.json``).
+    document : dict
+        Its document.
+    loop : LoopModel
+        The drive model of its loop (:func:`rths_design.stability.realization2`, ``cart_mode="drive"``).
+    cart_source : str
+        Where the cart drive came from.
+    alternatives : dict
+        Label -> delay margin of the same loop with another mass path
+        (uncompensated ``K_m = 1``, first-order lead).
+    """
+
+    bundle: object
+    document: dict
+    loop: object
+    cart_source: str
+    alternatives: dict
+
+
+def realization2_design(building, out, *, seed=0, cart_drive=None):
+    """Realization 2 bundle from the identified parts, and the drive model of its loop from the same parts.
+
+    The sensor delay is the identified one (``delays_from_record`` on the
+    Realization 1 step's playback record ``out/r1_delays.rec``, table
+    accelerometer against the encoder's second difference; played again when
+    that file is absent); the cart drive is ``cart_drive`` (the compensation
+    step's ``CartDriveFit``), or without it the datasheet model with the
+    twin's Coulomb friction.  The loop model
+    (:func:`rths_design.stability.realization2`, ``cart_mode="drive"``) is
+    built from the identified building's bottom story, that drive and the
+    accelerometer model of the identified delay: the twin's parameters are
+    not used.  Defaults otherwise (``mass=auto``, 0.1 Hz washout).
+
+    Parameters
+    ----------
+    building : ShearBuilding
+        The identified reference structure.
+    out : Path
+        Output folder (``r1_delays.rec``, ``bundles/r2_test.json``).
+    seed : int
+        Seed of the playback and the twin.
+    cart_drive : dict, optional
+        Identified cart drive (the :class:`~rths_design.sysid.cart.CartDriveModel` fields).
+
+    Returns
+    -------
+    Realization2Design
+    """
+    from rths_design.bundles import UNIT_SOS, build_test_bundle, filter_entry
+    from rths_design.io import load_record
+    from rths_design.lab import play
+    from rths_design.stability import CartPlant, realization2
+    from rths_design.sysid.cart import CartDriveModel
+    from rths_design.sysid.delays import delays_from_record
+    from rths_design.sysid.excitation import blwn
+    from rths_runtime import rig as R
+    from rths_runtime.bundle import load_test_bundle, write_test_bundle
+    from rths_runtime.twin.params import TwinParams
+
+    path = out / "r1_delays.rec"
+    if path.is_file():
+        record = load_record(path)
+    else:
+        record, _ = play("twin:top", blwn(20.0, fs=FS, seed=seed + 11), FS, path, seed=seed)
+    sensor = float(delays_from_record(record)["sensor"])
+    if cart_drive is not None:
+        cart = CartDriveModel(**{f.name: float(cart_drive[f.name]) for f in fields(CartDriveModel)})
+        source = "identified (compensation step, CartDriveFit)"
+    else:
+        cart = CartDriveModel.nominal(n_weights=2)
+        cart.coulomb = TwinParams().cart_coulomb
+        source = "datasheet, twin Coulomb friction"
+    doc = build_test_bundle(2, building, 1, FS, delays={"sensor": sensor}, compensators={"mass": "auto"}, cart=cart)
+    (out / "bundles").mkdir(exist_ok=True)
+    path = write_test_bundle(out / "bundles" / "r2_test.json", doc)
+    par = doc["parameters"]
+    zeta = 0.7  # the accelerometer model of build_test_bundle (sensor_model)
+    plant = CartPlant(floor_mass=float(par["p"]), cart_mass=float(par["m_amd"]), k1=float(building.stiffness[0]),
+                      c1=float(building.damping[0]), force_per_volt=cart.force_per_volt, damping=cart.damping,
+                      sensor_hz=2 * zeta / sensor / (2 * np.pi), sensor_zeta=zeta,
+                      velocity_filter_hz=R.VELOCITY_FILTER_HZ)
+    loop = realization2(cart_mode="drive", bundle=doc, plant=plant)
+    # the same loop with the mass path uncompensated (K_m = 1) and with the first-order lead, for comparison
+    others = {}
+    for label, comp in (("uncompensated (K_m = 1)", filter_entry(UNIT_SOS, "floor1_acc", "m/s^2")),
+                        ("first-order lead (mass=lead)", "lead")):
+        alt = build_test_bundle(2, building, 1, FS, delays={"sensor": sensor}, compensators={"mass": comp},
+                                cart=cart)
+        others[label] = realization2(cart_mode="drive", bundle=alt, plant=plant).margin()
+    return Realization2Design(load_test_bundle(path, fs=FS), doc, loop, source, others)
+
+
+def energy_growth(energy, start, window=1.0):
+    """Least-squares slope (1/s) of the log of per-window peak energy from sample ``start`` on.
+
+    Parameters
+    ----------
+    energy : array_like
+        Energy per sample (the record's ``num_energy``).
+    start : int
+        First sample judged.
+    window : float
+        Window of each peak, s.
+
+    Returns
+    -------
+    float
+    """
+    n = int(round(window * FS))
+    e = np.asarray(energy, float)[int(start):]
+    peaks = np.log(np.maximum([e[k:k + n].max() for k in range(0, e.size - n + 1, n)], 1e-300))
+    return float(np.polyfit(window * np.arange(peaks.size), peaks, 1)[0])
+
+
+def run_delayed(bundle, xg, delay, path, *, seed=0):
+    """Realization 2 on twin ``bottom`` with ``delay`` s added to the floor-1 accelerometer (ai1).
+
+    A trip is a result here, not an error.
+
+    Parameters
+    ----------
+    bundle : TestBundle
+        The Realization 2 bundle.
+    xg : array_like
+        Table displacement, m.
+    delay : float
+        Extra sensor delay, s.
+    path : str or Path
+        Record file written.
+    seed : int
+        Seed of the twin.
+
+    Returns
+    -------
+    record : rths_design.io.Record
+    summary : dict
+    """
+    from rths_design.io import load_record
+    from rths_runtime.loops import open_test_rig, run_test
+
+    rig = open_test_rig("twin:bottom", bundle, seed=seed)
+    rig.card.inject("delay", "ai1", value=float(delay))
+    try:
+        summary = run_test(rig, bundle, list(map(float, xg)), recorder=str(path))
+    finally:
+        rig.card.close()
+    return load_record(path), summary
+
+
+def onset_check(bundle, margin, out, *, seed=0, log=print):
+    """Free vibration with extra sensor delay at :data:`ONSET_FACTORS` of the margin, and the detector run.
+
+    Parameters
+    ----------
+    bundle : TestBundle
+        The Realization 2 bundle.
+    margin : float
+        The predicted delay margin, s.
+    out : Path
+        Folder of the records (``r2_onset_<factor>.rec``, ``r2_detector.rec``).
+    seed : int
+        Seed of the excitations and the twin.
+    log : callable
+        One-line progress messages.
+
+    Returns
+    -------
+    rows : list of dict
+        Per factor: the delay, the energy growth and the verdict.
+    detector : dict
+        The detector run: whether the instability detector stopped it before the limits.
+    runs : list of dict
+        Run-log entries.
+    """
+    from rths_design.sysid.excitation import blwn
+    from rths_runtime import rig as R
+
+    # full length in quick mode too: near the margin the decay is slow (a few 0.01 /s), shorter tails misjudge it
+    forced, free = 10.0, 20.0
+    xg = np.concatenate([blwn(forced, fs=FS, seed=seed + 3, rms_acc=0.03), np.zeros(int(free * FS))])
+    # judged on the tail: the loop's own dynamics, 2 s after the table came to rest
+    start = int((forced + 2.0) * FS)
+    rows, runs = [], []
+    for factor in ONSET_FACTORS:
+        delay = factor * margin
+        rec, s = run_delayed(bundle, xg, delay, out / f"r2_onset_{factor:g}.rec", seed=seed)
+        energy = rec["num_energy"]
+        growth = energy_growth(energy, start) if energy.size >= start + 3 * FS else None
+        diverging = bool(s.get("tripped")) or (growth is not None and growth > GROWTH_THRESHOLD)
+        rows.append({"factor": factor, "delay_ms": 1e3 * delay, "growth_per_s": growth,
+                     "tripped": bool(s.get("tripped")), "reason": s.get("reason"), "diverging": diverging,
+                     "decays": bool(not s.get("tripped") and growth is not None and growth < 0.0),
+                     "peak_cart1_pos_m": s.get("peaks", {}).get("cart1_pos")})
+        runs.append(run_entry(f"Realization 2 onset, extra delay {factor:g} x margin", s))
+        log(f"  extra sensor delay {1e3 * delay:.2f} ms ({factor:g} x margin): energy growth "
+            f"{growth if growth is None else f'{growth:+.3f} /s'}"
+            f"{', stopped: ' + str(s.get('reason')) if s.get('tripped') else ''}")
+    xd = np.concatenate([blwn(forced, fs=FS, seed=seed + 5, rms_acc=0.03), np.zeros(int(10.0 * FS))])
+    _, s = run_delayed(bundle, xd, DETECTOR_DELAY, out / "r2_detector.rec", seed=seed)
+    peaks = s.get("peaks", {})
+    detector = {"delay_ms": 1e3 * DETECTOR_DELAY, "tripped": bool(s.get("tripped")), "reason": s.get("reason"),
+                "by_detector": bool(s.get("tripped")) and str(s.get("reason", "")).startswith("instability"),
+                "peak_cart1_pos_m": peaks.get("cart1_pos"), "cart_stroke_m": R.CART_STROKE,
+                "peak_table_pos_m": peaks.get("table_pos"), "table_stroke_m": R.TABLE_SOFT_STROKE}
+    detector["before_limits"] = bool(detector["by_detector"] and peaks.get("cart1_pos", np.inf) < R.CART_STROKE
+                                     and peaks.get("table_pos", np.inf) < R.TABLE_SOFT_STROKE)
+    runs.append(run_entry(f"Realization 2 detector check, extra delay {1e3 * DETECTOR_DELAY:g} ms", s))
+    log(f"  extra sensor delay {1e3 * DETECTOR_DELAY:g} ms: {s.get('reason')}; cart peak "
+        f"{1e3 * peaks.get('cart1_pos', float('nan')):.1f} mm (stroke {1e3 * R.CART_STROKE:g} mm)")
+    return rows, detector, runs
+
+
+def realization2_floors(rec, bundle):
+    """Realization 2's floors: (true, measured) ``{floor1_acc, floor2_acc}``; floor 2 is the numerical story.
+
+    Parameters
+    ----------
+    rec : rths_design.io.Record
+        A Realization 2 record (with the twin's true signals).
+    bundle : TestBundle
+        Its bundle.
+
+    Returns
+    -------
+    true, measured : dict
+        Channel -> signal, m/s^2.
+    """
+    lag = rec.metadata.get("test", {}).get("num_time_lag", 0.0)
+    t = rec.t - rec.t[0]
+    true = {"floor1_acc": rec["true_floor1_acc"], "floor2_acc": np.interp(t + lag, t, rec["num_a2"])}
+    measured = {"floor1_acc": rec["floor1_acc"], "floor2_acc": aligned_numerical(rec, bundle, "num_a2")}
+    return true, measured
+
+
+def step_realization2(ctx):
+    """Step 7: Realization 2 on twin ``bottom`` (proposed by the paper): BLWN, earthquakes, margin and onset.
+
+    The physical bottom story on the table, the identified top story numerical,
+    its shear applied by cart 1 (the standard path: ``mass=auto`` compensator, 0.1 Hz
+    washout, 2 s start-up bias average), against the full twin played with the
+    same table command.  The drive model's predicted delay margin (extra delay
+    on the floor-1 accelerometer) is checked on the twin at
+    :data:`ONSET_FACTORS` of it, and a run with :data:`DETECTOR_DELAY` shows the
+    instability detector stopping a diverging test.
+
+    Parameters
+    ----------
+    ctx : DemoContext
+        Output folder, options and the objects of earlier steps (the identified building).
+
+    Returns
+    -------
+    section : dict
+        Its summary section: modes and peaks against the full test, NRMSE and
+        peak errors per floor for each earthquake, the predicted margin and
+        the onset and detector checks.
+    figures : dict
+        Figure name -> file name under ``ctx.out``.
+    """
+    from rths_design.io import motion_to_table_command
+    from rths_design.lab import play
+    from rths_design.sysid.excitation import blwn
+    from rths_runtime.loops import R2_SETTLE
+
+    design = realization2_design(ctx.results["building"], ctx.out, seed=ctx.seed,
+                                 cart_drive=ctx.results.get("cart_drive"))
+    bundle, loop, drive_source, other_margins = design.bundle, design.loop, design.cart_source, design.alternatives
+    margin = loop.margin()
+    for label, m in other_margins.items():
+        ctx.log(f"  predicted margin with the mass path {label}: {1e3 * m.tau:.2f} ms")
+    ctx.log(f"  sensor delay {1e3 * bundle.delays['sensor']:.2f} ms, washout {bundle.cart['washout_hz']:g} Hz, cart "
+            f"drive {drive_source}; predicted margin (extra floor-1 sensor delay) {1e3 * margin.tau:.2f} ms at "
+            f"{margin.omega / (2 * np.pi):.2f} Hz")
+    # BLWN: the same table motion on the full structure and on the hybrid one
+    xg = blwn(40.0 if ctx.quick else 60.0, fs=FS, seed=ctx.seed + 3, rms_acc=0.05)
+    full, _ = play("twin:full", xg, FS, ctx.out / "r2_blwn_full.rec", seed=ctx.seed, truth=True)
+    hyb, run = run_rths("twin:bottom", bundle, xg, ctx.out / "r2_blwn.rec", seed=ctx.seed)
+    true, _ = realization2_floors(hyb, bundle)
+    ag = ground_acceleration(xg)
+    bands = ((0.8, 2.0), (2.8, 4.5))
+    f_full, m_full, p_full = modes_and_peaks(ag, {"floor1": full["true_floor1_acc"],
+                                                   "floor2": full["true_floor2_acc"]}, bands)
+    f_hyb, m_hyb, p_hyb = modes_and_peaks(ag, {"floor1": true["floor1_acc"], "floor2": true["floor2_acc"]}, bands)
+    modes = []
+    for j, (a, b) in enumerate(zip(m_hyb, m_full)):
+        row = {"mode": j + 1, "freq_hz": a.freq_hz, "full_freq_hz": b.freq_hz,
+               "freq_error": relative(a.freq_hz, b.freq_hz), "damping": a.damping, "full_damping": b.damping}
+        for floor in ("floor1", "floor2"):
+            row[f"{floor}_peak_db"] = p_hyb[floor][j][1]
+            row[f"{floor}_full_peak_db"] = p_full[floor][j][1]
+            row[f"{floor}_peak_error_db"] = p_hyb[floor][j][1] - p_full[floor][j][1]
+        modes.append(row)
+    blwn_err = floor_errors(full, true, prefix="true_")
+    ctx.log("  BLWN: modes " + ", ".join(f"{m['freq_hz']:.3f} Hz ({100 * m['freq_error']:+.2f} %)" for m in modes)
+            + f"; NRMSE floor 1 {100 * blwn_err['floor1_acc']['nrmse']:.1f} %, floor 2 "
+              f"{100 * blwn_err['floor2_acc']['nrmse']:.1f} %")
+    plot_frfs([("full test", f_full, "-"), ("Realization 2", f_hyb, "--")], ctx.out / "r2_frf.png",
+               "Realization 2 (bottom story physical) against the full test", PAPER["full_modes_hz"])
+    figures = {"r2_frf": "r2_frf.png"}
+    runs = [run_entry("Realization 2 BLWN on twin:bottom", run)]
+    quakes = []
+    for k, (label, motion, source) in enumerate(paper_earthquakes(ctx.motions_dir)):
+        xq = motion_to_table_command(motion, fs=FS, band=(0.25, 20.0), pad=2.0).displacement
+        if ctx.quick:
+            xq = xq[:int(20.0 * FS)] * np.minimum(1.0, np.linspace(20.0, 0.0, min(xq.size, int(20.0 * FS))))
+        scale = fit_rths_scale(bundle, xq)
+        xs = xq * scale
+        name = f"r2_quake{k + 1}"
+        ref, _ = play("twin:full", xs, FS, ctx.out / f"{name}_full.rec", seed=ctx.seed, truth=True)
+        rec, r = run_rths("twin:bottom", bundle, xs, ctx.out / f"{name}.rec", seed=ctx.seed)
+        true, measured = realization2_floors(rec, bundle)
+        per_floor = floor_errors(ref, true, prefix="true_")
+        meas = floor_errors(ref, measured)
+        quakes.append({"motion": label, "source": source, "scale": float(scale), "floors": per_floor,
+                       "floors_measured": meas, "overruns": r.get("overruns"), "tripped": bool(r.get("tripped")),
+                       "peak_cart1_pos_m": r.get("peaks", {}).get("cart1_pos")})
+        runs.append(run_entry(f"Realization 2 {label} on twin:bottom", r))
+        plot_pair(ctx.out / f"{name}.png", ref, measured, f"Realization 2, {label} (scale {scale:.3g})")
+        figures[name] = f"{name}.png"
+        ctx.log(f"  {label} (scale {scale:.3g}): NRMSE floor 1 {100 * per_floor['floor1_acc']['nrmse']:.2f} %, "
+                f"floor 2 {100 * per_floor['floor2_acc']['nrmse']:.2f} % (true accelerations); measured "
+                f"{100 * meas['floor1_acc']['nrmse']:.2f} %, {100 * meas['floor2_acc']['nrmse']:.2f} %")
+    onset, detector, onset_runs = onset_check(bundle, margin.tau, ctx.out, seed=ctx.seed, log=ctx.log)
+    runs += onset_runs
+    section = {
+        "bundle": str(ctx.out / "bundles" / "r2_test.json"), "sensor_delay_ms": 1e3 * bundle.delays["sensor"],
+        "washout_hz": bundle.cart["washout_hz"], "settle_s": R2_SETTLE,
+        "modes": modes, "blwn_floors": blwn_err, "earthquakes": quakes,
+        "margin": {"predicted_ms": 1e3 * margin.tau, "omega_hz": margin.omega / (2 * np.pi),
+                   "neutral": bool(margin.neutral), "cart_drive": drive_source,
+                   "compensator": "mass=auto (mass_path_compensator)",
+                   "alternatives_ms": {k: 1e3 * m.tau for k, m in other_margins.items()},
+                   "model": "realization2(cart_mode='drive', bundle=..., plant=identified CartPlant)"},
+        "onset": onset, "detector": detector,
+        "nrmse_definition": "rms(error)/rms(reference) of absolute floor accelerations, both zero-phase "
+                            "low-passed at 20 Hz; floor 1 is the physical story, floor 2 the numerical one; "
+                            "'floors' on the twin's true accelerations, 'floors_measured' on the "
+                            "accelerometers of both tests (sensor noise included); target 10 %",
+        "runs": runs,
+    }
+    section["tables"] = [
+        {"title": "Realization 2 BLWN against the full test (true accelerations)",
+         "columns": ["mode", "RTHS (Hz)", "full (Hz)", "error (%)", "RTHS damping", "full damping",
+                     "floor 1 peak error (dB)", "floor 2 peak error (dB)"],
+         "rows": [[m["mode"], m["freq_hz"], m["full_freq_hz"], 100 * m["freq_error"], m["damping"],
+                   m["full_damping"], m["floor1_peak_error_db"], m["floor2_peak_error_db"]] for m in modes]},
+        {"title": "Realization 2 against the full test (NRMSE, 20 Hz low-pass; true accelerations, and measured "
+                  "by the accelerometers of both tests; target 10 %)",
+         "columns": ["motion", "scale", "floor 1 NRMSE (%)", "floor 2 NRMSE (%)", "floor 1 peak error (%)",
+                     "floor 2 peak error (%)", "measured floor 1 NRMSE (%)", "measured floor 2 NRMSE (%)"],
+         "rows": [["BLWN", 1.0, 100 * blwn_err["floor1_acc"]["nrmse"], 100 * blwn_err["floor2_acc"]["nrmse"],
+                   100 * blwn_err["floor1_acc"]["peak_error"], 100 * blwn_err["floor2_acc"]["peak_error"], None, None]]
+                 + [[q["motion"], q["scale"], 100 * q["floors"]["floor1_acc"]["nrmse"],
+                     100 * q["floors"]["floor2_acc"]["nrmse"], 100 * q["floors"]["floor1_acc"]["peak_error"],
+                     100 * q["floors"]["floor2_acc"]["peak_error"],
+                     100 * q["floors_measured"]["floor1_acc"]["nrmse"],
+                     100 * q["floors_measured"]["floor2_acc"]["nrmse"]] for q in quakes]},
+        {"title": "Predicted delay margin (extra floor-1 sensor delay) of the identified loop's drive model, by "
+                  "mass-path compensation: compensation buys accuracy with margin",
+         "columns": ["mass path", "margin (ms)"],
+         "rows": [["convex-optimal (mass=auto, used)", 1e3 * margin.tau]]
+                 + [[k, 1e3 * m.tau] for k, m in other_margins.items()]},
+        {"title": f"Delay margin predicted by the drive model ({1e3 * margin.tau:.2f} ms of extra floor-1 "
+                  "sensor delay) against the twin: free-vibration energy growth after the table stops",
+         "columns": ["extra delay (ms)", "x margin", "energy growth (1/s)", "stopped", "verdict",
+                     "peak cart stroke (mm)"],
+         "rows": [[o["delay_ms"], o["factor"], o["growth_per_s"], o["reason"] if o["tripped"] else "no",
+                   "diverges" if o["diverging"] else ("decays" if o["decays"] else "bounded"),
+                   None if o["peak_cart1_pos_m"] is None else 1e3 * o["peak_cart1_pos_m"]] for o in onset]
+                 + [[detector["delay_ms"], detector["delay_ms"] / (1e3 * margin.tau), None,
+                     detector["reason"] if detector["tripped"] else "no",
+                     "stopped by the detector" if detector["by_detector"] else "NOT stopped by the detector",
+                     None if detector["peak_cart1_pos_m"] is None else 1e3 * detector["peak_cart1_pos_m"]]]},
+    ]
+    section["paper"] = [{"key": f"r2_mode_{m['mode']}_hz", "quantity": f"Realization 2, mode {m['mode']} (twin)",
+                         "paper": PAPER["full_modes_hz"][j], "measured": m["freq_hz"],
+                         "reference": m["full_freq_hz"], "unit": "Hz",
+                         "note": "the paper proposed Realization 2 without running it; paper: its full structure; "
+                                 "reference: the full twin under the same motion"} for j, m in enumerate(modes)]
+    return section, figures
+
