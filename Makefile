@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test bench install clean
+.PHONY: demo test test-long bench install clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -20,8 +20,14 @@ MOTIONS := $(wildcard ../shared/data/ground_motions)
 demo: $(STAMP)
 	$(VENV)/bin/rths demo -o out $(if $(MOTIONS),--motions $(MOTIONS))
 
+# make test: everything but the sweeps marked long (kept under 10 minutes on 2 cores).
 test: $(STAMP)
-	$(PY) -m pytest -q -p no:cacheprovider
+	$(PY) -m pytest -q -p no:cacheprovider -m "not long"
+
+# The sweeps: 20 randomized actuators, 20 perturbed servo-hydraulic plants, the force loop on 3 units x 4
+# drive errors, and the 5 x 3 campaign matrix (RTHS_MATRIX=1).
+test-long: $(STAMP)
+	RTHS_MATRIX=1 $(PY) -m pytest -q -p no:cacheprovider -m long
 
 bench: $(STAMP)
 	$(PY) -m benchmarks

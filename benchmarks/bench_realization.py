@@ -82,7 +82,8 @@ def _bundle():
     entry = {"sos": sos, "input": {"name": "floor1_acc", "unit": "m/s^2"},
              "output": {"name": "floor1_acc", "unit": "m/s^2"}}
     doc = build_test_bundle(2, b, 1, FS, delays={"sensor": 0.0045},
-                            compensators={"floor1_acc": dict(entry), "mass": dict(entry)})
+                            compensators={"floor1_acc": dict(entry), "mass": dict(entry)},
+                            rig_floor_mass=p.plate_mass, cart_mass=p.cart_mass)
     return loads_test_bundle(json.dumps(doc))
 
 
@@ -107,6 +108,7 @@ class NumpyStep:
         self.k2 = bundle.document["numerical"]["stories"]["stiffness"][0]
         self.a1n = self.a1m = self.a2 = self.Vs = self.force = self.a_rel = 0.0
         self.v_rel = self.x_ref = self.volts = self.energy = 0.0
+        self.f_cmd = self.f_corr = self.f_meas = 0.0  # recorded by the runner; no force loop in this step
 
     def _sos(self, j, x):
         sos, zi = self.sos[j], self.zi[j]
@@ -118,7 +120,7 @@ class NumpyStep:
             x = y
         return x
 
-    def step(self, a1, v_cart=0.0):
+    def step(self, a1, v_cart=0.0, x_cart=0.0, a_cart=0.0):  # the runner's signature; no force loop here
         a1n, a1m = self._sos(0, a1), self._sos(1, a1)
         u = np.array([a1n])
         self.z = self.A @ self.z + self.B @ u

@@ -99,7 +99,8 @@ def uncertainty_rows():
     baseline) is repeated here with the same ranges.
     """
     try:
-        from rths_design.stability.uncertainty import realization2_headroom, worst_case
+        from rths_design.stability.uncertainty import worst_case
+        from rths_design.workflows.twin_truth import twin_realization2_headroom
     except ImportError:
         print("uncertainty study: module not available")
         return []
@@ -107,12 +108,13 @@ def uncertainty_rows():
 
     ranges = {"k1": (400.0, 520.0), "rig_floor_mass": (2.3, 2.7), "cart_hz": (60.0, 200.0),
               "sensor": (0.0, 0.002)}
+    realization2_headroom = twin_realization2_headroom()
     t0 = time.perf_counter()
     serial = [realization2_headroom(dict(zip(ranges, row)))
               for row in itertools.product(*[np.linspace(a, b, 4) for a, b in ranges.values()])]
     t_serial = (time.perf_counter() - t0) / len(serial)
     t0 = time.perf_counter()
-    res = worst_case(ranges, grid=10, samples=0, local=True, starts=1)
+    res = worst_case(ranges, realization2_headroom, grid=10, samples=0, local=True, starts=1)
     elapsed = time.perf_counter() - t0
     n = res.evaluations
     print("worst-case study, four uncertain parameters, process pool (2 workers)")

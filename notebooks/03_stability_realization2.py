@@ -6,7 +6,7 @@
 #       extension: .py
 #       format_name: percent
 #       format_version: '1.3'
-#       jupytext_version: 1.19.7
+#       jupytext_version: 1.19.8
 #   kernelspec:
 #     display_name: Python 3 (ipykernel)
 #     language: python
@@ -60,11 +60,21 @@ from scipy.optimize import brentq
 from rths_design.compensation import design_inverse, discretize
 from rths_design.sysid.building import ShearBuilding
 from rths_design.stability import (cart_servo_tracking, discrete_delay_margin, psi_from_margin, realization2,
-                                   rightmost_roots, sample_loop, twin_structure)
+                                   rightmost_roots, sample_loop)
+from rths_design.workflows.twin_truth import twin_structure
 
 FS = 1000.0
 RIG_DELAYS = {"actuator": 1.5 / FS, "sensor": 0.0}   # one sample of card latency + half a sample of hold, s
+# this notebook studies the nominal twin: its structure and floor-1 mass budget (on a rig: the identified
+# building and the weighed floor plate and cart, which the loop models take explicitly)
 reference, masses = twin_structure()
+RIG = {"rig_floor_mass": masses["plate"] + masses["cart"], "cart_mass": masses["cart"]}  # floor 1 with the cart; cart
+
+
+def loop_r2(**kwargs):
+    """Realization 2 of the reference with the rig's floor-1 masses."""
+    return realization2(reference, **RIG, **kwargs)
+
 print("reference building: m =", np.round(reference.masses, 3), "kg, k =", np.round(reference.stiffness, 1),
       "N/m, c =", np.round(reference.damping, 3), "N s/m")
 print("rig floor-1 budget:", {k: round(v, 3) for k, v in masses.items()}, "kg")
@@ -97,7 +107,7 @@ def describe(name, m):
 
 # %%
 for mc in ("dm", "paper", "none"):
-    describe(f"ideal, mass correction {mc!r}", realization2(mass_correction=mc).margin())
+    describe(f"ideal, mass correction {mc!r}", loop_r2(mass_correction=mc).margin())
 
 # %% [markdown]
 # The high-frequency gain $|L(j\infty)|$ of the `"dm"` loop is about 0.72: the measured $a_1$ is fed back
@@ -114,7 +124,7 @@ for mc in ("dm", "paper", "none"):
 
 # %%
 for K in (1.0, 1.3, 1.5, 2.0):
-    describe(f"ideal, flat compensator gain {K}", realization2(compensator=K).margin())
+    describe(f"ideal, flat compensator gain {K}", loop_r2(compensator=K).margin())
 
 # %% [markdown]
 # Independent check, with the spectral method (Chebyshev collocation of the delay system plus Newton on the
@@ -122,7 +132,7 @@ for K in (1.0, 1.3, 1.5, 2.0):
 # $\mathrm{Re}\,s = \ln|L(j\infty)|/\tau$.
 
 # %%
-loop_k2 = realization2(compensator=2.0)
+loop_k2 = loop_r2(compensator=2.0)
 gain_inf = loop_k2.margin().gain_inf
 roots = rightmost_roots(loop_k2.open_loop(), 1e-3, count=4)
 print(f"predicted Re s = ln({gain_inf:.3f}) / 1 ms = {np.log(gain_inf) / 1e-3:.2f} 1/s")
@@ -146,7 +156,7 @@ print("rightmost roots (1/s):", np.round(roots, 2))
 # %%
 G = cart_servo_tracking()
 print("cart tracking G(s) =", G)
-uncompensated = realization2(cart=G, cart_mode="position", delays=RIG_DELAYS).margin()
+uncompensated = loop_r2(cart=G, cart_mode="position", delays=RIG_DELAYS).margin()
 describe("cart servo, no compensator", uncompensated)
 
 # %% [markdown]
@@ -172,7 +182,7 @@ def brute_force_margin(L, w_lo=0.1, w_hi=1e4, n=20_001):
 designs = {}
 for bound in (20.0, 30.0, 40.0):
     C = design_inverse(G, RIG_DELAYS["actuator"], (0.0, 10.0), fs=FS, max_hf_gain_db=bound)
-    loop = realization2(cart=G, compensator=C.tf, cart_mode="position", delays=RIG_DELAYS)
+    loop = loop_r2(cart=G, compensator=C.tf, cart_mode="position", delays=RIG_DELAYS)
     m = loop.margin()
     designs[bound] = (C, loop, m)
     describe(f"servo + inverse, bound {bound:.0f} dB", m)
@@ -196,7 +206,7 @@ for bound in (20.0, 30.0, 40.0):
 C30, loop30, m30 = designs[30.0]
 D30 = discretize(C30, FS, (0.0, 10.0))
 b, a = signal.sos2tf(np.asarray(D30.sos))
-loop_discrete = realization2(cart=G, compensator=ct.tf(b, a, 1.0 / FS), cart_mode="position", delays=RIG_DELAYS)
+loop_discrete = loop_r2(cart=G, compensator=ct.tf(b, a, 1.0 / FS), cart_mode="position", delays=RIG_DELAYS)
 describe("servo + exported discrete filter", loop_discrete.margin())
 
 # %% [markdown]
@@ -228,7 +238,7 @@ loops_by_label = {"ideal force-driven cart": {},
                   "position servo + 30 dB inverse": {"cart": G, "compensator": C30.tf, "cart_mode": "position"}}
 curves, checks = {}, {}
 for label, kwargs in loops_by_label.items():
-    loops = [realization2(mass_correction=float(bv), **kwargs) for bv in betas]
+    loops = [loop_r2(mass_correction=float(bv), **kwargs) for bv in betas]
     curves[label] = np.array([lp.margin(tau_max=0.05).tau for lp in loops])
     if kwargs:  # the compensated loop is the demanding one; the ideal loop was checked above
         checks[label] = np.array([brute_force_margin(lp.open_loop(), n=5001) for lp in loops])

@@ -6,7 +6,7 @@
 #       extension: .py
 #       format_name: percent
 #       format_version: '1.3'
-#       jupytext_version: 1.19.7
+#       jupytext_version: 1.19.8
 #   kernelspec:
 #     display_name: Python 3 (ipykernel)
 #     language: python
@@ -44,7 +44,7 @@ from rths_design.bundles import build_test_bundle
 from rths_design.evaluation import evaluate_records, response_errors
 from rths_design.io import feasibility, kanai_tajimi, load_ground_motion, load_record, motion_to_table_command
 from rths_design.lab import play
-from rths_design.stability import twin_structure
+from rths_design.workflows.twin_truth import twin_structure
 from rths_design.sysid.building import ShearBuilding
 from rths_design.sysid.delays import delays_from_record
 from rths_design.sysid.excitation import blwn

@@ -22,6 +22,12 @@ runtime's whole-test bundle (schema in ``docs/rths-loops.md``).  Conventions:
   output with feed-through of the measured input (floor 1's acceleration in
   Realization 1 contains ``-V_s / m1``) has no causal value at ``t_k``.  The
   record states this lag (``test.num_time_lag``).
+
+Every physical number of a bundle is identified from a named record or given
+by the user (the floor plate and cart masses of Realization 2 are weighed and
+required); ``provenance.sources`` names the source of each
+(:data:`SOURCE_KINDS`; "nominal" only for documented rig constants, said so
+in its ``note``).  Nothing of the twin is read here.
 """
 
 from __future__ import annotations
@@ -34,13 +40,20 @@ import numpy as np
 from rths_design.compensation.mass_path import (DEFAULT_DRIFT_HZ, DEFAULT_WASHOUT_HZ, MASS_BAND, MASS_HF_START,
                                                 MASS_LOOP_GAIN, MASS_SENSOR_SPREAD, MAX_NEUTRAL_GAIN, drift_filter,
                                                 mass_path_compensator, mass_path_lead, path_hf_gain, sensor_model)
+from rths_design.compensation.force_loop import FORCE_LOOP_HZ, force_loop_entry
 from rths_design.compensation.statespace import discretize_model, prediction_row
 from rths_design.errors import InputError
 from rths_runtime import rig as _rig
 from rths_runtime.errors import BundleError
 from rths_runtime.bundle import CONFIG_OF, ROLES, test_bundle_document
 
-__all__ = ["build_test_bundle", "filter_entry", "UNIT_SOS"]
+__all__ = ["build_test_bundle", "filter_entry", "UNIT_SOS", "SOURCE_KINDS", "CART_MASS_TOLERANCE",
+           "physical_keys"]
+
+#: Kinds of source a bundle's ``provenance.sources`` entry may name.
+SOURCE_KINDS = ("identified", "given", "nominal", "derived")
+#: Largest relative disagreement between a given cart mass and the mass the cart drive was fitted with.
+CART_MASS_TOLERANCE = 0.01
 
 #: The identity filter (one pass-through section): ``K = 1``.
 UNIT_SOS = [[1.0, 0.0, 0.0, 1.0, 0.0, 0.0]]
@@ -81,7 +94,8 @@ def build_test_bundle(realization, building, split, fs=_rig.DEFAULT_RATE, *, del
                       method="zoh", rig_floor_mass=None, cart_mass=None, cart=None, washout_hz=DEFAULT_WASHOUT_HZ,
                       drift_hz=DEFAULT_DRIFT_HZ, mass_lead_gain=1.3, mass_loop_gain=MASS_LOOP_GAIN,
                       mass_sensor_spread=MASS_SENSOR_SPREAD, sensor_zeta=0.7, cart_velocity="command", limits=None,
-                      detector=None, provenance=None):
+                      detector=None, provenance=None, sources=None, sensor_gain=None, uncertainty=None,
+                      force_loop=False, force_loop_hz=FORCE_LOOP_HZ, cart_sensor_delay=None):
     """Whole-test bundle document for Realization 1 or 2 from design objects.
 
     Parameters
@@ -110,14 +124,17 @@ def build_test_bundle(realization, building, split, fs=_rig.DEFAULT_RATE, *, del
         ``sensor + actuator`` with gain ``mass_lead_gain``.
     method : str
         Discretization of the numerical substructure ("zoh" exact, default).
-    rig_floor_mass : float, optional
-        R2: the physical floor's plate mass ``p`` on the rig without the cart, kg
-        (default the twin's nominal plate).
+    rig_floor_mass : float
+        R2 (required): the physical floor's plate mass ``p`` on the rig
+        without the cart, kg, weighed.
     cart_mass : float, optional
-        R2: ``m_AMD`` (default the cart with two weights).
+        R2: ``m_AMD``, kg, weighed; default the mass ``cart`` was fitted with
+        (required without ``cart``).  With both, they must agree to
+        :data:`CART_MASS_TOLERANCE` (the drive's force per volt and damping
+        were identified for the fit's mass); the given one is used.
     cart : CartDriveModel, optional
         R2: identified cart drive (default the datasheet's,
-        :meth:`CartDriveModel.nominal` with two weights).
+        :meth:`CartDriveModel.nominal`, recorded as "nominal").
     washout_hz, drift_hz : float
         R2: washout corner of the doubly integrated position and natural
         frequency of the weak cart position loop, Hz (defaults
@@ -132,6 +149,11 @@ def build_test_bundle(realization, building, split, fs=_rig.DEFAULT_RATE, *, del
     mass_sensor_spread : float
         ``mass=auto``: the loop-gain bound also holds for an accelerometer
         this fraction faster than its model (``mass_path_compensator``).
+    sensor_gain : float, optional
+        The loop accelerometer's sensitivity relative to its nominal one
+        (floor 2 in Realization 1, floor 1 in 2), identified
+        (:func:`rths_design.sysid.delays.accelerometer_gains`); the runtime
+        divides its reading by it before the loop uses it.  Default 1.
     sensor_zeta : float
         R2: damping of the floor accelerometer model
         (:func:`~rths_design.compensation.mass_path.sensor_model`)
@@ -140,6 +162,29 @@ def build_test_bundle(realization, building, split, fs=_rig.DEFAULT_RATE, *, del
         R2: velocity used for the back-EMF and friction compensation.
     limits, detector, provenance : dict, optional
         Copied into the bundle.
+    sources : dict, optional
+        Where the physical numbers came from, ``{key: {"source": kind, ...}}``
+        with ``kind`` in :data:`SOURCE_KINDS` and keys of
+        :func:`physical_keys` (e.g. ``{"m_amd": {"source": "given", "option":
+        "--cart-mass"}}``); a number passed without one is recorded as given
+        through its argument.  Written to ``provenance.sources``.
+    uncertainty : dict, optional
+        What the identification reports of its spread, for the runtime's
+        pre-run check (:func:`rths_runtime.loops.preflight.preflight`):
+        ``accel_noise`` (the loop accelerometer's noise at rest, m/s^2 rms per
+        sample, :func:`rths_design.sysid.noise.accel_noise_from_record`) and
+        relative spreads (keys of ``UNCERTAINTY_DEFAULTS``), with ``sources``.
+    force_loop : bool
+        R2: close the cart force loop: ``m_AMD`` times the cart's measured
+        absolute acceleration tracks the commanded force
+        (:mod:`rths_design.compensation.force_loop`, bundle ``cart.force_loop``);
+        False (default, for now: docs/rths-loops.md, "Cart force loop")
+        keeps the feed-forward alone.
+    force_loop_hz : float
+        R2: that loop's crossover, Hz.
+    cart_sensor_delay : float, optional
+        R2: the cart accelerometer's delay, s; default the floor
+        accelerometer's (``delays.sensor``: the same sensor type).
 
     Returns
     -------
@@ -161,6 +206,7 @@ def build_test_bundle(realization, building, split, fs=_rig.DEFAULT_RATE, *, del
     dt = 1.0 / fs
     d = {"sensor": 0.0, "actuator": 0.0 if realization == 1 else 1.5 * dt}
     given = dict(delays or {})
+    delay_keys = {"actuator" if k == "table" and realization == 1 else k for k in given}
     acc_ff = float(given.pop("table_acc_ff", 0.0)) if realization == 1 else 0.0
     given.pop("table_acc_ff", None)
     table = given.pop("table", None)  # delays_from_record's name for the table lag
@@ -187,23 +233,41 @@ def build_test_bundle(realization, building, split, fs=_rig.DEFAULT_RATE, *, del
     prov = {"tool": "rths bundle", "building": {"masses": m.tolist(), "stiffness": k.tolist(),
                                                  "damping": c.tolist()}, "split": int(split)}
     prov.update(provenance or {})
+    if realization == 2 and "sensor" not in delay_keys:
+        raise InputError("delays.sensor: Realization 2 needs the floor-1 accelerometer's delay (identify it: "
+                         "rths bundle --delays-from RECORD, or give it: --delay sensor=SECONDS)")
+    srcs = _default_sources(realization, delay_keys, cart is not None, cart_mass is not None, fs)
+    s_gain = 1.0 if sensor_gain is None else float(sensor_gain)
+    if not (math.isfinite(s_gain) and 0.5 < s_gain < 2.0):
+        raise InputError(f"sensor_gain: the loop accelerometer's sensitivity relative to its nominal must be a "
+                         f"number in (0.5, 2), got {sensor_gain!r}")
+    srcs["sensor_gain"] = ({"source": "given", "argument": "sensor_gain"} if sensor_gain is not None else
+                           {"source": "nominal", "note": "the accelerometer's nominal sensitivity (gain 1)"})
+    srcs.update(_check_sources(sources, realization))
+    prov["sources"] = srcs
     if realization == 1:
         numerical = _numerical_r1(building, split, fs, method, h_cmd, h_rec)
-        params = {"m1": float(m[split - 1]), "m2": float(m[split]), "table_acc_ff": acc_ff}
+        params = {"m1": float(m[split - 1]), "m2": float(m[split]), "table_acc_ff": acc_ff, "sensor_gain": s_gain}
         return test_bundle_document(fs, 1, CONFIG_OF[1], numerical=numerical, parameters=params, delays=d,
                                     compensators=entries, limits=limits, detector=detector,
                                     channels={"measured": "floor2_acc", "command": "table_cmd"},
-                                    provenance=prov)
+                                    provenance=prov, uncertainty=uncertainty)
     from rths_design.sysid.cart import CartDriveModel
-    from rths_runtime.twin.params import TwinParams
 
-    nominal = TwinParams()
-    p = float(nominal.plate_mass if rig_floor_mass is None else rig_floor_mass)
-    m_amd = float(_rig.CART_DESIGN_MASS if cart_mass is None else cart_mass)
+    if rig_floor_mass is None:
+        raise InputError("rig_floor_mass: Realization 2 needs the floor plate's mass on the rig without the cart, "
+                         "weighed (rths bundle --floor-mass KG)")
+    if cart_mass is None and cart is None:
+        raise InputError("cart_mass: Realization 2 needs the cart's moving mass m_AMD, weighed (rths bundle "
+                         "--cart-mass KG) or the one its drive fit was given (--cart CART.json)")
+    p = _mass("rig_floor_mass", rig_floor_mass)
+    m_amd = _mass("cart_mass", cart.mass if cart_mass is None else cart_mass)
+    if cart is not None and abs(m_amd - float(cart.mass)) > CART_MASS_TOLERANCE * float(cart.mass):
+        raise InputError(f"cart_mass: {m_amd:.4g} kg disagrees with the {float(cart.mass):.4g} kg the cart drive "
+                         f"was fitted with by more than {100 * CART_MASS_TOLERANCE:g} %: refit the drive with the "
+                         f"weighed mass (rths cart RECORD --mass KG)")
     drive = cart if cart is not None else CartDriveModel.nominal(n_weights=2)
     dm = float(m[0] - (p + m_amd))
-    if not (p > 0 and m_amd > 0):
-        raise InputError(f"rig_floor_mass and cart_mass must be > 0 kg, got {p!r}, {m_amd!r}")
     if dm < 0:
         raise InputError(f"building: floor 1 of the reference ({m[0]:.4g} kg) is lighter than the rig's floor plus "
                          f"cart ({p + m_amd:.4g} kg); the mass correction dm would be negative")
@@ -226,25 +290,116 @@ def build_test_bundle(realization, building, split, fs=_rig.DEFAULT_RATE, *, del
     if "mass" not in entries:
         raise InputError("Realization 2 needs a compensator for role 'mass' (the mass-correction path): give "
                          "--compensator mass=COMP.json, mass=auto or mass=lead")
-    gain = path_hf_gain(entries["mass"]["sos"], fs, MASS_HF_START, sensor) * (m_amd + dm) / p
+    gain = path_hf_gain(entries["mass"]["sos"], fs, MASS_HF_START, sensor) * (m_amd + dm) / p / s_gain
     if gain >= MAX_NEUTRAL_GAIN:
         raise InputError(f"compensator 'mass': high-frequency loop gain (m_AMD + dm)/p |K_m H_s| = {gain:.3g} must "
                          f"stay below {MAX_NEUTRAL_GAIN} (neutral loop: every delay destabilizes it otherwise)")
     numerical = _numerical_r2(building, split, fs, method, h_cmd, h_rec)
     alpha = float(drive.force_per_volt)
     w = 2 * math.pi * drift_hz
-    kd = max(0.0, (2 * 0.7 * w * m_amd - float(drive.damping)) / alpha)
+    # with the force loop the drive's own damping of the cart's velocity error is tracked away: the PD damps alone
+    kd = (2 * 0.7 * w * m_amd / alpha if force_loop
+          else max(0.0, (2 * 0.7 * w * m_amd - float(drive.damping)) / alpha))
     cart_doc = {"force_per_volt": alpha, "damping": float(drive.damping), "coulomb": float(drive.coulomb),
                 "v_smooth": 1e-3, "washout_hz": float(washout_hz), "cart_kp": m_amd * w * w / alpha,
-                "cart_kd": kd, "drift": drift_filter(washout_hz, fs), "model": {"mass": float(drive.mass)},
+                "cart_kd": kd, "drift": drift_filter(washout_hz, fs), "model": {"mass": m_amd},
                 "velocity": cart_velocity}
+    if force_loop:  # the applied force m_AMD cart1_acc tracks the commanded one (compensation/force_loop.py)
+        c_delay = d["sensor"] if cart_sensor_delay is None else float(cart_sensor_delay)
+        cart_doc["force_loop"] = force_loop_entry(
+            drive, m_amd, c_delay, fs, crossover_hz=force_loop_hz, sensor_zeta=sensor_zeta,
+            source={"source": "given", "argument": "cart_sensor_delay"} if cart_sensor_delay is not None else
+            {"source": "delays.sensor", "note": "the floor accelerometer's delay (the cart carries the same type)"})
     params = {"m2": float(m[1]), "m_amd": m_amd, "dm": dm, "p": p, "m1_reference": float(m[0]),
-              "table_acc_ff": acc_ff}
+              "table_acc_ff": acc_ff, "sensor_gain": s_gain}
     prov["neutral_gain"] = gain
     return test_bundle_document(fs, 2, CONFIG_OF[2], numerical=numerical, parameters=params, delays=d,
                                 compensators=entries, cart=cart_doc, limits=limits, detector=detector,
                                 channels={"measured": "floor1_acc", "command": "cart1"},
-                                required_roles=["mass"], provenance=prov)
+                                required_roles=["mass"], provenance=prov, uncertainty=uncertainty)
+
+
+def physical_keys(realization):
+    """Names of a bundle's physical numbers, as ``provenance.sources`` keys them.
+
+    Parameters
+    ----------
+    realization : int
+        1 or 2.
+
+    Returns
+    -------
+    tuple of str
+        ``parameters`` keys (``m2``, ...), ``stories`` (the numerical
+        substructure and reference), ``delays.NAME`` and, for Realization 2,
+        ``cart.NAME`` (the drive's ``force_per_volt``, ``damping``, ``coulomb``).
+
+    Examples
+    --------
+    >>> physical_keys(1)
+    ('stories', 'm1', 'm2', 'table_acc_ff', 'sensor_gain', 'delays.sensor', 'delays.actuator')
+    """
+    if realization == 1:
+        return ("stories", "m1", "m2", "table_acc_ff", "sensor_gain", "delays.sensor", "delays.actuator")
+    return ("stories", "m2", "m1_reference", "p", "m_amd", "dm", "table_acc_ff", "sensor_gain", "delays.sensor",
+            "delays.actuator",
+            "cart.force_per_volt", "cart.damping", "cart.coulomb")
+
+
+def _mass(name, value):
+    try:
+        kg = float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"{name}: expected a mass in kg, got {value!r}") from None
+    if not (math.isfinite(kg) and kg > 0):
+        raise InputError(f"{name}: must be a finite mass > 0 kg, got {value!r}")
+    return kg
+
+
+def _default_sources(realization, delay_keys, have_cart, have_cart_mass, fs):
+    """``provenance.sources`` of the numbers as the arguments gave them (the CLI names files and options)."""
+    building = {"source": "given", "argument": "building"}
+    out = {"stories": dict(building)}
+    for key in ("m1", "m2") if realization == 1 else ("m2", "m1_reference"):
+        out[key] = dict(building)
+    for key in ("sensor", "actuator"):
+        if key in delay_keys:
+            out[f"delays.{key}"] = {"source": "given", "argument": "delays"}
+        elif key == "actuator" and realization == 2:
+            out[f"delays.{key}"] = {"source": "nominal", "note": f"the card's one-sample latency plus half a sample "
+                                                               f"of hold, 1.5 / fs = {1.5 / fs:.6g} s"}
+        else:
+            out[f"delays.{key}"] = {"source": "nominal", "note": "not identified: 0 s assumed"}
+    if realization == 1:
+        out["table_acc_ff"] = ({"source": "given", "argument": "delays"} if "table_acc_ff" in delay_keys
+                               else {"source": "nominal", "note": "no table acceleration feed-forward (0)"})
+        return out
+    out["table_acc_ff"] = {"source": "nominal", "note": "Realization 2 has no table acceleration feed-forward (0)"}
+    out["p"] = {"source": "given", "argument": "rig_floor_mass"}
+    out["m_amd"] = ({"source": "given", "argument": "cart_mass"} if have_cart_mass else
+                    {"source": "given", "argument": "cart", "note": "the moving mass the cart drive fit was given"})
+    out["dm"] = {"source": "derived", "from": "m1_reference - p - m_amd"}
+    drive = ({"source": "given", "argument": "cart"} if have_cart else
+             {"source": "nominal", "note": "Quanser AMD-2 datasheet (CartDriveModel.nominal): motor, gearbox and "
+                                           "pinion constants, viscous damping; no Coulomb friction"})
+    for key in ("force_per_volt", "damping", "coulomb"):
+        out[f"cart.{key}"] = dict(drive)
+    return out
+
+
+def _check_sources(sources, realization):
+    known = physical_keys(realization)
+    out = {}
+    for key, entry in (sources or {}).items():
+        if key not in known:
+            raise InputError(f"sources: unknown key {key!r} for Realization {realization} (known: {', '.join(known)})")
+        if not isinstance(entry, dict) or entry.get("source") not in SOURCE_KINDS:
+            raise InputError(f"sources.{key}: expected {{'source': one of {', '.join(SOURCE_KINDS)}, ...}}, "
+                             f"got {entry!r}")
+        if entry["source"] == "nominal" and not entry.get("note"):
+            raise InputError(f"sources.{key}: a nominal value needs a 'note' saying which documented constant it is")
+        out[key] = dict(entry)
+    return out
 
 
 def _stories(building):
@@ -373,7 +528,23 @@ def _load_compensators(compensators, realization, fs):
             out[role] = spec
         else:
             raise InputError(f"compensator {role!r}: expected a filter-bundle path or a filter entry")
-        unit = "m" if role == "table" else "m/s^2"
-        out[role]["input"] = {"name": out[role]["input"]["name"], "unit": unit}
-        out[role]["output"] = {"name": out[role]["output"]["name"], "unit": unit}
+        _check_role(role, out[role], spec)
     return out
+
+
+#: The signal each compensator role filters: its channel names and SI unit.  A filter is accepted for a
+#: role only when it records that signal as its input and output (a filter bundle records both).
+ROLE_SIGNALS = {"table": (("table_cmd", "table_pos"), "m"), "floor1_acc": (("floor1_acc",), "m/s^2"),
+                "floor2_acc": (("floor2_acc",), "m/s^2"), "mass": (("floor1_acc",), "m/s^2")}
+
+
+def _check_role(role, entry, spec):
+    """Refuse a filter whose recorded signal (name, unit) is not the one its role filters."""
+    names, unit = ROLE_SIGNALS[role]
+    source = str(spec) if isinstance(spec, (str, Path)) else f"compensator {role!r}"
+    for side in ("input", "output"):
+        sig = entry.get(side)
+        if not isinstance(sig, dict) or sig.get("name") not in names or sig.get("unit") != unit:
+            found = (f"{sig.get('name')!r} in {sig.get('unit')!r}" if isinstance(sig, dict) else repr(sig))
+            raise InputError(f"{source}: {side}: expected {' or '.join(names)} in {unit} (role {role!r}), "
+                             f"found {found}")

@@ -22,6 +22,13 @@ Conventions
   spectrum); positive means the measurement lags.
 * Resonance peaks (:func:`frf_peaks`) are read off the project's H1 FRF
   estimate (:func:`rths_design.sysid.frf_estimation.estimate_frf`, Welch).
+* A hybrid test (a record whose metadata names its Realization) is compared
+  as a lab compares it (:func:`lab_errors`): on the accelerometers, each
+  divided by its identified sensitivity when ``gains`` are given; the
+  numerical floor (``num_a1``/``num_a2``) shifted to the accelerometers' lag;
+  and the whole test aligned on the reference by its measured table motion
+  (:func:`table_alignment`), since the full test is played without the
+  hybrid loop's preview.
 """
 
 from __future__ import annotations
@@ -42,6 +49,10 @@ __all__ = [
     "tracking_errors",
     "response_errors",
     "evaluate_records",
+    "numerical_floor",
+    "table_alignment",
+    "shifted",
+    "lab_errors",
     "Evaluation",
     "RESPONSE_CHANNELS",
     "LOWPASS_HZ",
@@ -309,21 +320,32 @@ class Evaluation:
         Samples compared (the shorter record's length).
     lowpass_hz : float
         Cutoff applied to responses before comparing.
+    realization : int
+        The test's Realization (0: not a hybrid test).
+    alignment_s : float or None
+        A hybrid test's lag behind the reference, s (:func:`table_alignment`), removed before comparing.
+    gains : dict
+        The accelerometer sensitivities the measured channels were divided by.
     """
 
     tracking: dict = field(default_factory=dict)
     responses: dict = field(default_factory=dict)
     samples: int = 0
     lowpass_hz: float = LOWPASS_HZ
+    realization: int = 0
+    alignment_s: float | None = None
+    gains: dict = field(default_factory=dict)
 
     def to_dict(self):
         """Plain-JSON dictionary."""
         return {"tracking": self.tracking, "responses": self.responses, "samples": self.samples,
-                "lowpass_hz": self.lowpass_hz,
+                "lowpass_hz": self.lowpass_hz, "realization": self.realization, "alignment_s": self.alignment_s,
+                "gains": self.gains,
                 "nrmse_definition": "rms(x - ref) / rms(ref), both zero-phase low-passed at lowpass_hz"}
 
 
-def evaluate_records(record, reference, channels=RESPONSE_CHANNELS, lowpass_hz=LOWPASS_HZ):
+def evaluate_records(record, reference, channels=RESPONSE_CHANNELS, lowpass_hz=LOWPASS_HZ, *, gains=None,
+                     align=True):
     """Tracking of ``record`` and its responses against ``reference``.
 
     Parameters
@@ -333,9 +355,15 @@ def evaluate_records(record, reference, channels=RESPONSE_CHANNELS, lowpass_hz=L
         aligned at their first sample).
     channels : sequence of str
         Response channels compared; those absent from either record are skipped,
-        but at least one must be in both.
+        but at least one must be in both (a hybrid test's numerical floor counts).
     lowpass_hz : float
         Zero-phase low-pass applied to responses before comparing, Hz.
+    gains : dict, optional
+        Accelerometer channel -> its identified sensitivity relative to the
+        nominal: the channel is divided by it in both records.
+    align : bool
+        A hybrid test: align it on the reference by the measured table motion
+        (:func:`lab_errors`).
 
     Returns
     -------
@@ -344,13 +372,185 @@ def evaluate_records(record, reference, channels=RESPONSE_CHANNELS, lowpass_hz=L
     if abs(record.fs - reference.fs) > 1e-9 * reference.fs:
         raise InputError(f"records have different sample rates: {record.fs} Hz and {reference.fs} Hz")
     n = min(record.n, reference.n)
-    out = Evaluation(samples=int(n), lowpass_hz=float(lowpass_hz))
+    gains = _check_gains(gains)
+    out = Evaluation(samples=int(n), lowpass_hz=float(lowpass_hz), realization=_realization(record), gains=gains)
     for cmd, meas in TRACKING_PAIRS:
         if cmd in record.channels and meas in record.channels and np.any(record[cmd] != 0):
             out.tracking[f"{cmd}->{meas}"] = tracking_errors(record[cmd], record[meas], record.fs)
+    if out.realization:
+        floors = [ch for ch in RESPONSE_CHANNELS if ch in channels]
+        if not floors:
+            raise InputError(f"a Realization {out.realization} test is compared on {', '.join(RESPONSE_CHANNELS)}: "
+                             f"the channels must name at least one of them, got {list(channels)}")
+        errors, lag = lab_errors(reference, record, gains=gains, align=align, lowpass_hz=lowpass_hz)
+        out.responses = {ch: errors[ch] for ch in floors}
+        out.alignment_s = lag
+        return out
     shared = [c for c in channels if c in record.channels and c in reference.channels]
     if not shared:
         raise InputError(f"no response channel of {list(channels)} is in both records")
     for c in shared:
-        out.responses[c] = response_errors(record[c][:n], reference[c][:n], record.fs, lowpass_hz)
+        g = gains.get(c, 1.0)
+        out.responses[c] = response_errors(np.asarray(record[c][:n]) / g, np.asarray(reference[c][:n]) / g,
+                                           record.fs, lowpass_hz)
     return out
+
+
+#: Per Realization, the numerical floor's (accelerometer channel, record channel) and the physical floor.
+_NUMERICAL = {1: ("floor1_acc", "num_a1"), 2: ("floor2_acc", "num_a2")}
+_PHYSICAL = {1: "floor2_acc", 2: "floor1_acc"}
+
+
+def _check_gains(gains):
+    out = {}
+    for name, value in dict(gains or {}).items():
+        g = float(value)
+        if not (np.isfinite(g) and 0.5 < g < 2.0):
+            raise InputError(f"gains: {name}'s sensitivity must be in (0.5, 2), got {value!r}")
+        out[str(name)] = g
+    return out
+
+
+def _realization(record):
+    """The Realization of a hybrid test's record (its metadata), 0 for any other record."""
+    r = (record.metadata or {}).get("test", {}).get("realization", 0)
+    return int(r) if r in (1, 2) else 0
+
+
+def _test_channel(record, name):
+    if name not in record.channels:
+        raise InputError(f"{getattr(record, 'path', 'record')}: a Realization {_realization(record)} test record "
+                         f"lacks {name!r}")
+    return np.asarray(record[name], float)
+
+
+def numerical_floor(record, name, sensor_delay=None):
+    """A numerical floor's acceleration, shifted to carry the same lag as a measured accelerometer.
+
+    The runtime records ``num_*`` signals ``num_time_lag`` behind the
+    physical time (the record's ``test`` metadata); the accelerometers read
+    ``sensor_delay`` behind it (default the test's ``delays.sensor``).
+
+    Parameters
+    ----------
+    record : rths_design.io.Record
+        A hybrid test's record.
+    name : str
+        The numerical channel (``num_a1``, ``num_a2``).
+    sensor_delay : float, optional
+        The accelerometers' delay, s.
+
+    Returns
+    -------
+    numpy.ndarray
+        m/s^2, at the record's samples.
+    """
+    test = (record.metadata or {}).get("test", {})
+    if sensor_delay is None:
+        sensor_delay = test.get("delays", {}).get("sensor", 0.0)
+    lag = test.get("num_time_lag", 0.0) - sensor_delay
+    t = record.t - record.t[0]
+    return np.interp(t + lag, t, _test_channel(record, name))
+
+
+def table_alignment(reference, record):
+    """Lag (s) of a hybrid test's ground motion behind the reference's, from the measured table motions.
+
+    In the full test the ground is the measured table position; in Realization
+    2 too; in Realization 1 the table carries ``x_g + x_1``, so the ground is
+    the measured table position less the numerical ``x_1`` (aligned to
+    physical time).  Both are what a lab records.
+
+    Parameters
+    ----------
+    reference, record : rths_design.io.Record
+        The full test and the hybrid test.
+
+    Returns
+    -------
+    float
+        Lag, s (positive: the hybrid test's ground comes later).
+    """
+    n = min(reference.n, record.n)
+    ground = _test_channel(record, "table_pos")
+    if _realization(record) == 1:
+        lag = record.metadata.get("test", {}).get("num_time_lag", 0.0)
+        t = record.t - record.t[0]
+        ground = ground - np.interp(t + lag, t, _test_channel(record, "num_x1"))
+    if "table_pos" not in reference.channels:
+        raise InputError("the reference record lacks 'table_pos': the tests are aligned on their table motion")
+    return tracking_delay(np.asarray(reference["table_pos"], float)[:n], ground[:n], record.fs)
+
+
+def shifted(signal, lag, fs):
+    """``signal`` moved ``lag`` s earlier (linear interpolation; the end held).
+
+    Parameters
+    ----------
+    signal : array_like
+        Samples at ``fs``.
+    lag : float
+        s.
+    fs : float
+        Hz.
+
+    Returns
+    -------
+    numpy.ndarray
+    """
+    x = np.asarray(signal, float)
+    t = np.arange(x.size) / fs
+    return np.interp(t + lag, t, x)
+
+
+def lab_errors(reference, record, *, gains=None, align=True, lowpass_hz=LOWPASS_HZ):
+    """Per floor, NRMSE and peak errors of a hybrid test against the full test, on what a lab measures.
+
+    The physical floor is its accelerometer, the numerical one the record's
+    ``num_a1``/``num_a2`` (:func:`numerical_floor`); every measured
+    acceleration, in both records, is divided by its sensitivity in
+    ``gains`` (the numerical floor is in true units); the test is moved by
+    its lag behind the reference (:func:`table_alignment`) and both are
+    compared by :func:`response_errors`.
+
+    Parameters
+    ----------
+    reference : rths_design.io.Record
+        The full test (played with the same ground motion).
+    record : rths_design.io.Record
+        The hybrid test (its metadata names its Realization).
+    gains : dict, optional
+        Accelerometer channel -> identified sensitivity relative to the nominal.
+    align : bool
+        Align the hybrid test on the reference's measured table motion.
+    lowpass_hz : float
+        Zero-phase low-pass of both before comparing, Hz.
+
+    Returns
+    -------
+    errors : dict
+        ``floor1_acc`` and ``floor2_acc`` -> :func:`response_errors`.
+    lag : float
+        The alignment applied, s.
+    """
+    realization = _realization(record)
+    if not realization:
+        raise InputError(f"{getattr(record, 'path', 'record')}: not a hybrid test's record (no Realization in its "
+                         f"metadata)")
+    if abs(record.fs - reference.fs) > 1e-9 * reference.fs:
+        raise InputError(f"records have different sample rates: {record.fs} Hz and {reference.fs} Hz")
+    gains = _check_gains(gains)
+    missing = [ch for ch in RESPONSE_CHANNELS if ch not in reference.channels]
+    if missing:
+        raise InputError(f"the reference record lacks {', '.join(missing)}: a hybrid test is compared with the full "
+                         f"structure's test, both floors")
+    numerical, physical = _NUMERICAL[realization], _PHYSICAL[realization]
+    floors = {numerical[0]: numerical_floor(record, numerical[1]),
+              physical: _test_channel(record, physical) / gains.get(physical, 1.0)}
+    lag = table_alignment(reference, record) if align else 0.0
+    n = min(reference.n, record.n)
+    out = {}
+    for ch in RESPONSE_CHANNELS:
+        ref = np.asarray(reference[ch], float)[:n] / gains.get(ch, 1.0)
+        out[ch] = response_errors(shifted(floors[ch], lag, record.fs)[:n], ref, record.fs, lowpass_hz)
+    return out, float(lag)

@@ -21,6 +21,7 @@ import math
 from dataclasses import dataclass
 
 from rths_runtime import rig
+from rths_runtime.rig import hydraulic
 
 from rths_design.errors import InputError
 
@@ -34,6 +35,8 @@ __all__ = [
     "CART_VEL_LIMIT",
     "CART_ACC_LIMIT",
     "CART_LIMITS",
+    "ACTUATOR_STROKE_MARGIN",
+    "ACTUATOR_LIMITS",
     "check_peaks",
     "peaks_of",
     "command_derivatives",
@@ -93,6 +96,13 @@ class MotionLimits:
 
 TABLE_LIMITS = MotionLimits("table", rig.TABLE_STROKE - TABLE_STROKE_MARGIN, TABLE_VEL_LIMIT, rig.TABLE_ACC_LIMIT)
 CART_LIMITS = MotionLimits("cart", rig.CART_STROKE - CART_STROKE_MARGIN, CART_VEL_LIMIT, CART_ACC_LIMIT)
+
+#: m; kept free at each end of the servo-hydraulic actuator's stroke (+/-7 mm) for its tracking error.
+ACTUATOR_STROKE_MARGIN = 0.5e-3
+#: The servo-hydraulic actuator of :mod:`rths_runtime.rig.hydraulic` (stroke, 300 mm/s); the paper states no
+#: acceleration limit, so none is imposed (its force capacity is checked by the rig on the load cell).
+ACTUATOR_LIMITS = MotionLimits("actuator", hydraulic.STROKE - ACTUATOR_STROKE_MARGIN, hydraulic.VELOCITY_LIMIT,
+                               math.inf)
 
 _UNITS = {"displacement": "m", "velocity": "m/s", "acceleration": "m/s^2"}
 

@@ -37,14 +37,18 @@ import math
 import sys
 
 from rths_runtime import rig as _rig
+from rths_runtime.argparsing import ArgumentParser, check_files, declare_files
 from rths_runtime.bundle import load_bundle, load_test_bundle
 from rths_runtime.card import CardError
-from rths_runtime.errors import RuntimeFault, TestError
+from rths_runtime.errors import RuntimeFault, TestError, stated_warnings
 from rths_runtime.loops import CartFeedForward, check_feasible, open_rig, open_test_rig, run_playback, run_test
-from rths_runtime.loops.command import CommandError, load_command
+from rths_runtime.loops.actuator import execute_actuator, is_actuator_spec
+from rths_runtime.loops.command import Command, CommandError, load_command
+from rths_runtime.loops.preflight import preflight
+from rths_runtime.loops.playcheck import check_command_range, check_filter_role, check_loop_rate, free_carts
 
-__all__ = ["main", "build_parser", "add_run_options", "prepare", "execute", "finish", "summary_text",
-           "load_cart_drive", "check_cart_drive", "user_errors", "run_cli", "EXIT_INPUT", "EXIT_TRIPPED", "EXIT_INTERRUPTED",
+__all__ = ["main", "build_parser", "ArgumentParser", "declare_files", "check_files", "add_run_options", "prepare", "execute", "finish", "summary_text",
+           "load_cart_drive", "describe_compensator", "check_cart_drive", "user_errors", "run_cli", "stated_warnings", "EXIT_INPUT", "EXIT_TRIPPED", "EXIT_INTERRUPTED",
            "CART_DRIVE_SCHEMA"]
 
 #: Exit code of bad input (one line on stderr, nothing run).
@@ -55,6 +59,9 @@ EXIT_TRIPPED = 3
 EXIT_INTERRUPTED = 130
 #: ``schema`` of an identified cart drive model (``rths cart``).
 CART_DRIVE_SCHEMA = "rths.cart_drive/1"
+#: ``(dest, option)`` of the files ``run`` reads besides its command, and of the record it writes.
+RUN_INPUTS = (("bundle", "--bundle"), ("compensator", "--compensator"), ("cart", "--cart"))
+RUN_OUTPUTS = (("output", "-o"),)
 _DRIVE_FIELDS = ("mass", "force_per_volt", "back_emf", "viscous", "coulomb", "bias")
 
 
@@ -67,7 +74,8 @@ def add_run_options(p):
         A ``run`` parser; the caller adds where the command comes from.
     """
     p.add_argument("--rig", required=True, metavar="SPEC",
-                   help="twin:CONFIG or quanser[:CONFIG[:ID]], CONFIG one of table, full, top, bottom")
+                   help="twin:CONFIG or quanser[:CONFIG[:ID]], CONFIG one of table, full, top, bottom; or a "
+                        "servo-hydraulic actuator, twin:hydraulic or quanser:hydraulic[:ID] (plays act_cmd)")
     p.add_argument("-o", "--output", required=True, metavar="RECORD", help="run record to write")
     p.add_argument("--seed", type=int, default=0, metavar="N", help="twin's random seed (default 0)")
     p.add_argument("--paced", action="store_true", help="twin: pace the loop to the wall clock")
@@ -79,6 +87,8 @@ def add_run_options(p):
     p.add_argument("--cart", metavar="CART.json", help="playback: identified cart drive (rths cart) for the cart "
                                                       "loop's feed-forward")
     p.add_argument("--realtime", action="store_true", help="ask for real-time priority during the loop")
+    p.add_argument("--strict", action="store_true",
+                   help="refuse a damaged run record as the command (exit 2) instead of replaying its intact start")
 
 
 def build_parser():
@@ -90,7 +100,7 @@ def build_parser():
         With the global ``--debug`` flag; parsed arguments carry ``command``
         (``"run"`` or None).
     """
-    parser = argparse.ArgumentParser(prog="rths_runtime",
+    parser = ArgumentParser(prog="rths_runtime",
                                      description="RTHS runtime: run a test or play a command on the rig "
                                                  "(standard library and the Quanser SDK only).")
     parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
@@ -104,6 +114,7 @@ def build_parser():
                    help=".npz record (rths excite, rths motion) or run record with table_cmd (m) and/or "
                         "cart1_cmd/cart2_cmd")
     add_run_options(p)
+    declare_files(p, inputs=(("command_file", "--command"),) + RUN_INPUTS, outputs=RUN_OUTPUTS)
     p.set_defaults(func=_run)
     return parser
 
@@ -124,7 +135,7 @@ def prepare(args):
         command against the cart stroke, before anything moves.
     """
     fs = load_test_bundle(args.bundle).fs if args.bundle else None
-    command = load_command(args.command_file, fs=fs)
+    command = load_command(args.command_file, fs=fs, strict=getattr(args, "strict", False))
     if args.bundle:  # the test checks the motion against its own plan (run_test)
         command.metadata.update(bundle=str(args.bundle))
         return command
@@ -158,25 +169,34 @@ def execute(command, args):
         :func:`rths_runtime.loops.run_test`); ``tripped`` and
         ``reason`` say whether an interlock stopped it.
     """
+    if is_actuator_spec(args.rig):  # a servo-hydraulic actuator: its own channels, interlocks, compensator
+        if getattr(args, "bundle", None):
+            raise CommandError(f"--bundle: the whole-test bundles run on the shake table, not on {args.rig}")
+        return execute_actuator(command, args)
     if getattr(args, "bundle", None):
         return _execute_test(command, args)
+    # everything known offline is checked before the card is opened (playcheck)
+    check_loop_rate(command.fs, command.source)
+    carts = free_carts(args.rig)
+    if command.cart_cmd is not None and carts is not None and command.cart not in carts:
+        config = (args.rig.split(":") + ["full"])[1] or "full"
+        raise CommandError(f"{command.source}: cart{command.cart}_cmd needs cart {command.cart} free; "
+                           f"configuration {config!r} has "
+                           f"{'cart ' + str(list(carts)) if carts else 'no free cart'} "
+                           f"(cart 1 is free in 'bottom')")
     metadata = dict(command.metadata, command_line={"rig": args.rig, "seed": args.seed, "paced": args.paced})
     applied = []
     for path in getattr(args, "compensator", None) or []:
         applied.append(apply_compensator(command, path))
+        print(describe_compensator(applied[-1]), file=sys.stderr)
     if applied:
         metadata["compensator"] = applied[0] if len(applied) == 1 else applied
+        check_command_range(command, ", ".join(a["path"] for a in applied), what="compensated command")
     cart_ff = None
     if getattr(args, "cart", None):
         cart_ff, metadata["cart_drive"] = _cart_feedforward(command, args.cart)
     rig = open_rig(args.rig, fs=command.fs, seed=args.seed, paced=args.paced, recorder=args.output,
                    metadata=metadata)
-    if command.cart_cmd is not None and command.cart not in rig.carts:
-        rig.card.close()
-        raise CommandError(f"{command.source}: cart{command.cart}_cmd needs cart {command.cart} free; "
-                           f"configuration {rig.config!r} has "
-                           f"{'cart ' + str(list(rig.carts)) if rig.carts else 'no free cart'} "
-                           f"(cart 1 is free in 'bottom')")
     try:
         return run_playback(rig, command.table_cmd, status=_status(args), cart_cmd=command.cart_cmd,
                             cart=command.cart, cart_ff=cart_ff)
@@ -218,6 +238,7 @@ def apply_compensator(command, path):
             raise CommandError(f"{path}: its one filter {name!r} could serve the table or cart {c}; name it "
                                f"table_pos or cart{c}_pos")
         target = "cart" if command.cart_cmd is not None else "table"
+    check_filter_role(comp.filters[name], "table" if target == "table" else f"cart{c}", str(path))
     if target == "cart":
         if command.cart_cmd is None:
             raise CommandError(f"{path}: its filter {name!r} is for cart {c}, but the excitation has no "
@@ -225,7 +246,30 @@ def apply_compensator(command, path):
         command.cart_cmd = comp.make_filter(name).run(command.cart_cmd)
     else:
         command.table_cmd = comp.make_filter(name).run(command.table_cmd)
-    return {"path": str(path), "filter": name, "command": target}
+    tolerance = (comp.filters[name].provenance.get("design") or {}).get("tolerance")
+    return {"path": str(path), "filter": name, "command": target, "tolerance": tolerance}
+
+
+def describe_compensator(applied):
+    """One line on a loaded compensator: its predicted band error against its tolerance, met or accepted.
+
+    Parameters
+    ----------
+    applied : dict
+        What :func:`apply_compensator` returned.
+
+    Returns
+    -------
+    str
+    """
+    head = f"compensator {applied['path']} (filter {applied['filter']!r} on the {applied['command']} command)"
+    tol = applied.get("tolerance")
+    if not isinstance(tol, dict) or not isinstance(tol.get("predicted"), dict):
+        return head + ": no predicted band error recorded (designed before the tolerance gate)"
+    p, band = tol["predicted"], tol.get("band_hz", ["?", "?"])
+    verdict = "met" if tol.get("met") else ("NOT met, accepted at design" if tol.get("accepted") else "NOT met")
+    return (f"{head}: predicted {p['gain_db']:.2f} dB / {p['phase_deg']:.2f} deg over {band[0]:g}-{band[1]:g} Hz, "
+            f"tolerance {tol['gain_db']:g} dB / {tol['phase_deg']:g} deg {verdict}")
 
 
 def load_cart_drive(path):
@@ -315,9 +359,17 @@ def _execute_test(command, args):
     bundle = load_test_bundle(args.bundle)
     if abs(command.fs - bundle.fs) > 1e-9 * bundle.fs:
         raise CommandError(f"the command is at {command.fs:g} Hz, the bundle {args.bundle} runs at {bundle.fs:g} Hz")
+    check_loop_rate(bundle.fs, str(args.bundle))
+    table = bundle.make_filter("table") if bundle.realization == 0 else None
+    if table is not None:  # a playback test: its compensated command over the whole run, before anything moves
+        check_command_range(Command(bundle.fs, table.run(command.table_cmd)), str(args.bundle),
+                            what="compensated command")
     metadata = dict(command.metadata, command_line={"rig": args.rig, "seed": args.seed, "paced": args.paced})
     rig = open_test_rig(args.rig, bundle, seed=args.seed, paced=args.paced, metadata=metadata)
     try:
+        plan = preflight(bundle, command.table_cmd, rig.limits, rig.settle) if bundle.realization else None
+        if plan is not None and plan.accepted:  # a refusal is run_test's one line; an accepted run shows its table
+            print(plan.text(), file=sys.stderr)
         summary = run_test(rig, bundle, command.table_cmd, recorder=args.output, status=_status(args),
                            realtime=getattr(args, "realtime", False))
     finally:
@@ -344,7 +396,8 @@ def summary_text(summary, rig):
     peaks = summary.get("peaks", {})
     tracking = summary["max_tracking_error"]
     text = (f"{summary['samples']} samples ({summary['duration']:.3f} s) on {rig}, record {summary['record']}\n"
-            f"peak table position {1e3 * peaks.get('table_pos', 0.0):.2f} mm"
+            + (f"peak actuator displacement {1e3 * peaks['act_pos']:.2f} mm, force {peaks['act_force']:.0f} N"
+               if "act_pos" in peaks else f"peak table position {1e3 * peaks.get('table_pos', 0.0):.2f} mm")
             + (f", tracking error {1e3 * tracking:.3f} mm" if tracking == tracking else "")
             + f", overruns {summary['overruns']}")
     if "realization" in summary:
@@ -429,7 +482,9 @@ def run_cli(parser, argv, prog, errors=()):
         parser.print_help()
         return EXIT_INPUT
     try:
-        return int(args.func(args) or 0)
+        check_files(args)
+        with stated_warnings(f"{prog} {args.command}"):
+            return int(args.func(args) or 0)
     except KeyboardInterrupt:
         print(f"{prog} {args.command}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED

@@ -1,6 +1,15 @@
-"""Runtime errors (standard library only)."""
+"""Runtime errors and the warnings the command line states (standard library only)."""
 
-__all__ = ["RuntimeFault", "BundleError", "RigError", "TwinError", "TestError", "InterlockTrip"]
+import contextlib
+import sys
+import warnings
+
+__all__ = ["StatedWarning", "stated_warnings", "RuntimeFault", "BundleError", "RigError", "TwinError", "TestError",
+           "InterlockTrip"]
+
+
+class StatedWarning(UserWarning):
+    """A warning the command line states once, in one line on stderr (``PROG COMMAND: warning: ...``)."""
 
 
 class RuntimeFault(Exception):
@@ -50,3 +59,29 @@ class InterlockTrip(RuntimeFault):
         self.reason = reason
         self.t = t
         self.record = record
+
+
+@contextlib.contextmanager
+def stated_warnings(prefix):
+    """State each :class:`~rths_runtime.errors.StatedWarning` raised inside once, as ``PREFIX: warning: TEXT``.
+
+    Parameters
+    ----------
+    prefix : str
+        ``"<prog> <command>"``; other warnings are shown as Python shows them.
+    """
+    seen = set()
+    with warnings.catch_warnings():
+        warnings.simplefilter("always", StatedWarning)
+        shown = warnings.showwarning
+
+        def show(message, category, filename, lineno, file=None, line=None):
+            if not issubclass(category, StatedWarning):
+                return shown(message, category, filename, lineno, file, line)
+            text = str(message).splitlines()[0] if str(message) else category.__name__
+            if text not in seen:
+                seen.add(text)
+                print(f"{prefix}: warning: {text}", file=sys.stderr)
+
+        warnings.showwarning = show
+        yield

@@ -3,7 +3,9 @@
 A record is one binary file: a fixed preamble, then length-prefixed chunks,
 each closed by a CRC-32, written with ``os.write`` (so what was written is in
 the kernel's page cache and survives the process being killed).  A reader
-accepts every complete chunk and ignores a truncated or corrupt tail.  The
+accepts every intact chunk, skips a corrupt or incomplete one and
+resynchronizes on the next intact chunk, reporting each damaged span
+(where, how much was lost).  The
 format is documented in ``docs/record-format.md``.
 
 Layout (all integers little-endian)::
@@ -32,7 +34,7 @@ import sys
 import zlib
 from array import array
 
-from rths_runtime.errors import RuntimeFault
+from rths_runtime.errors import RuntimeFault, StatedWarning
 from rths_runtime.jsonio import dumps
 
 __all__ = [
@@ -40,6 +42,7 @@ __all__ = [
     "VERSION",
     "MAX_FLUSH_PERIOD",
     "RecordError",
+    "RecordDamageWarning",
     "RecordWriter",
     "Record",
     "read_record",
@@ -59,6 +62,10 @@ _KINDS = (b"HEAD", b"DATA", b"EVNT", b"SUMM")
 
 class RecordError(RuntimeFault, ValueError):
     """A record file cannot be written or read (the message names the file)."""
+
+
+class RecordDamageWarning(StatedWarning):
+    """A damaged record was read in part (the message is :meth:`Record.damage_text` and what was kept)."""
 
 
 def _json(obj):
@@ -254,6 +261,8 @@ class Record:
         Sample rate, Hz.
     channels : dict
         Channel name -> ``array('d')`` of samples, in SI (see ``units``).
+        Sample ``k`` is always at ``k / fs``: samples lost in a damaged span
+        that intact chunks follow are NaN (``damage`` says where).
     units : dict
         Channel name -> unit string.
     events : list of dict
@@ -263,12 +272,19 @@ class Record:
     closed : bool
         True when the record ends with its SUMM chunk (clean close).
     truncated : bool
-        True when bytes after the last complete chunk were ignored.
+        True when bytes after the last intact chunk were ignored.
     samples : int
-        Number of samples per channel.
+        Number of samples per channel (NaN-filled gaps included).
+    damage : list of dict
+        One entry per damaged span (corrupt or incomplete chunks), in file
+        order: ``offset`` and ``bytes`` (where in the file, how long),
+        ``first_sample`` and ``t`` (s) of the first sample it concerns,
+        ``samples`` and ``seconds`` lost, ``exact`` (False when the loss is
+        estimated from the span's size: a damaged tail with no intact chunk
+        after it), ``tail`` (True for a span that runs to the end of the file).
     """
 
-    def __init__(self, path, header, channels, events, summary, closed, truncated, samples):
+    def __init__(self, path, header, channels, events, summary, closed, truncated, samples, damage=()):
         self.path = path
         self.header = header
         self.fs = float(header["fs"])
@@ -280,38 +296,145 @@ class Record:
         self.closed = closed
         self.truncated = truncated
         self.samples = samples
+        self.damage = list(damage)
+
+    @property
+    def partial(self):
+        """True when part of the file was damaged or cut (see ``damage``)."""
+        return bool(self.damage)
+
+    @property
+    def lost_samples(self):
+        """Samples per channel lost in damaged spans (estimated for a damaged tail)."""
+        return sum(d["samples"] for d in self.damage)
+
+    @property
+    def written_samples(self):
+        """Samples the run wrote: those read plus those lost (estimated for a damaged tail)."""
+        return self.samples + sum(d["samples"] for d in self.damage if d["tail"])
+
+    @property
+    def read_fraction(self):
+        """Samples read intact over samples written; 1.0 for an intact record."""
+        written = self.written_samples
+        return 1.0 if written == 0 else (written - self.lost_samples) / written
+
+    def damage_text(self):
+        """One line: where the record is damaged and how much was lost ('' when intact).
+
+        Returns
+        -------
+        str
+            ``"<path>: damaged record: N span(s), first at byte B (t = T s); S samples
+            (X s, P % of the run) lost, the rest read"``.
+        """
+        if not self.damage:
+            return ""
+        first = self.damage[0]
+        lost = self.lost_samples
+        about = "" if all(d["exact"] for d in self.damage) else "about "
+        total = self.written_samples
+        pct = 100.0 * lost / total if total else 100.0
+        spans = len(self.damage)
+        return (f"{self.path}: damaged record: {spans} damaged span{'s' if spans > 1 else ''}, first at byte "
+                f"{first['offset']} (t = {first['t']:.3f} s); {about}{lost} samples ({lost / self.fs:.3f} s, "
+                f"{pct:.1f} % of the run) lost"
+                + (", the lost samples inside the record read as NaN" if any(not d["tail"] and d["samples"]
+                                                                          for d in self.damage) else ""))
 
     def t(self):
         """Sample times, s (``k / fs``), as a list."""
         return [k / self.fs for k in range(self.samples)]
 
 
-def _chunks(data, start, path):
-    """Yield ``(kind, payload)`` of complete, intact chunks; stop at a bad tail."""
+def _intact_at(data, pos):
+    """``(kind, payload, end)`` of an intact chunk at ``pos``, or None."""
+    n = len(data)
+    if pos + _CHUNK_HEAD.size + _CRC.size > n:
+        return None
+    kind, length = _CHUNK_HEAD.unpack_from(data, pos)
+    end = pos + _CHUNK_HEAD.size + length + _CRC.size
+    if kind not in _KINDS or end > n:
+        return None
+    payload = data[pos + _CHUNK_HEAD.size : end - _CRC.size]
+    (crc,) = _CRC.unpack_from(data, end - _CRC.size)
+    if crc != zlib.crc32(kind + payload):
+        return None
+    return kind, payload, end
+
+
+def _next_intact(data, pos):
+    """Offset of the first intact chunk after ``pos`` (resynchronization), or None."""
+    n = len(data)
+    while True:
+        hits = [h for h in (data.find(k, pos + 1) for k in _KINDS) if h >= 0]
+        if not hits:
+            return None
+        pos = min(hits)
+        if pos + _CHUNK_HEAD.size + _CRC.size > n:
+            return None
+        if _intact_at(data, pos) is not None:
+            return pos
+
+
+def _chunks(data, start):
+    """Yield ``("chunk", offset, kind, payload)`` for intact chunks and ``("damage", offset, end)`` for
+    each damaged span between them (the reader resynchronizes on the next intact chunk)."""
     pos = start
     n = len(data)
     while pos < n:
-        if pos + _CHUNK_HEAD.size > n:
-            return pos
-        kind, length = _CHUNK_HEAD.unpack_from(data, pos)
-        end = pos + _CHUNK_HEAD.size + length + _CRC.size
-        if kind not in _KINDS or end > n:
-            return pos
-        payload = data[pos + _CHUNK_HEAD.size : end - _CRC.size]
-        (crc,) = _CRC.unpack_from(data, end - _CRC.size)
-        if crc != zlib.crc32(kind + payload):
-            return pos
-        yield kind, payload
-        pos = end
-    return pos
+        got = _intact_at(data, pos)
+        if got is not None:
+            kind, payload, end = got
+            yield "chunk", pos, kind, payload
+            pos = end
+            continue
+        nxt = _next_intact(data, pos)
+        yield "damage", pos, n if nxt is None else nxt
+        if nxt is None:
+            return
+        pos = nxt
 
 
-def read_record(path):
-    """Read a record written by :class:`RecordWriter`, tolerating a truncated tail.
+def _json_object(path, kind, payload, offset):
+    try:
+        obj = json.loads(payload)
+    except (ValueError, UnicodeDecodeError, RecursionError):
+        raise RecordError(f"{path}: {kind} chunk at byte {offset} is not valid JSON") from None
+    if not isinstance(obj, dict):
+        raise RecordError(f"{path}: {kind} chunk at byte {offset} is not a JSON object")
+    return obj
+
+
+def _check_header(path, header):
+    """The HEAD chunk's fields: channel names, one unit each, a finite positive rate, metadata an object."""
+    names, units, fs = header.get("channels"), header.get("units"), header.get("fs")
+    if not (isinstance(names, list) and names and all(isinstance(c, str) and c for c in names)
+            and len(set(names)) == len(names)):
+        raise RecordError(f"{path}: header channels: expected a list of distinct names, found {names!r}"[:200])
+    if not (isinstance(units, list) and len(units) == len(names) and all(isinstance(u, str) for u in units)):
+        raise RecordError(f"{path}: header units: expected {len(names)} unit strings, found {units!r}"[:200])
+    if isinstance(fs, bool) or not isinstance(fs, (int, float)) or not (math.isfinite(fs) and fs > 0):
+        raise RecordError(f"{path}: header fs: expected a finite positive number of Hz, found {fs!r}")
+    if not isinstance(header.get("metadata", {}), dict):
+        raise RecordError(f"{path}: header metadata: expected a JSON object, found {header['metadata']!r}"[:200])
+
+
+def read_record(path, strict=False):
+    """Read a record written by :class:`RecordWriter`, reporting any damaged chunk.
+
+    A corrupt or incomplete chunk is skipped and the reader resynchronizes on
+    the next intact chunk (its kind, length and CRC-32 all check): the
+    samples of a lost DATA chunk are NaN, so every sample keeps its time
+    ``k / fs``, and ``Record.damage`` says where the damage is and how much
+    was lost (``Record.damage_text()`` in one line).
 
     Parameters
     ----------
     path : str or os.PathLike
+    strict : bool
+        Refuse a damaged record (any entry in ``damage``) instead of reading
+        its intact part.
 
     Returns
     -------
@@ -321,7 +444,9 @@ def read_record(path):
     ------
     RecordError
         When the file is missing, is not a record, has an unsupported version,
-        or its header is unreadable (the message names the file).
+        its header is damaged or inconsistent, a chunk that checks is not what
+        its kind says, or (``strict``) any part of it is damaged; the message
+        names the file.
     """
     path = os.fspath(path)
     try:
@@ -339,37 +464,65 @@ def read_record(path):
     events = []
     summary = None
     last_kind = None
-    gen = _chunks(data, _PREAMBLE.size, path)
-    end = _PREAMBLE.size
-    while True:
-        try:
-            kind, payload = next(gen)
-        except StopIteration as stop:
-            end = stop.value
-            break
+    nch = 0
+    damage = []  # [offset, end, first_sample, samples or None]
+    for item in _chunks(data, _PREAMBLE.size):
+        if item[0] == "damage":
+            _, offset, stop = item
+            damage.append([offset, stop, len(flat) // nch if nch else 0, None])
+            continue
+        _, offset, kind, payload = item
         last_kind = kind
         if kind == b"HEAD":
-            header = json.loads(payload)
-        elif header is None:
-            raise RecordError(f"{path}: chunk {kind.decode()} before the header")
-        elif kind == b"DATA":
-            (first,) = _INDEX.unpack_from(payload, 0)
+            if header is not None or offset != _PREAMBLE.size:
+                raise RecordError(f"{path}: a second header chunk at byte {offset}")
+            header = _json_object(path, "HEAD", payload, offset)
+            _check_header(path, header)
             nch = len(header["channels"])
-            if first * nch != len(flat):
-                raise RecordError(f"{path}: data chunk starts at sample {first}, expected {len(flat) // nch}")
+        elif header is None:
+            raise RecordError(f"{path}: record header missing or damaged (the first intact chunk is "
+                              f"{kind.decode()} at byte {offset})")
+        elif kind == b"DATA":
+            if len(payload) < _INDEX.size or (len(payload) - _INDEX.size) % (8 * nch):
+                raise RecordError(f"{path}: data chunk at byte {offset} holds {len(payload)} bytes, not a sample "
+                                  f"index and whole samples of {nch} channels")
+            (first,) = _INDEX.unpack_from(payload, 0)
+            have = len(flat) // nch
+            gap = first - have
+            if gap and not (damage and damage[-1][3] is None and gap > 0):
+                raise RecordError(f"{path}: data chunk at byte {offset} starts at sample {first}, expected {have}")
+            if damage and damage[-1][3] is None:
+                damage[-1][3] = gap
+                flat.extend(array("d", [math.nan]) * (gap * nch))
             block = array("d")
             block.frombytes(payload[_INDEX.size :])
             if sys.byteorder == "big":  # pragma: no cover
                 block.byteswap()
             flat.extend(block)
         elif kind == b"EVNT":
-            events.append(json.loads(payload))
+            events.append(_json_object(path, "EVNT", payload, offset))
         elif kind == b"SUMM":
-            summary = json.loads(payload)
+            summary = _json_object(path, "SUMM", payload, offset)
     if header is None:
-        raise RecordError(f"{path}: record header missing or truncated")
+        raise RecordError(f"{path}: record header missing or damaged")
     names = header["channels"]
-    nch = len(names)
     samples = len(flat) // nch
+    written = summary.get("samples") if summary else None
+    info = []
+    for offset, stop, first, lost in damage:
+        tail = lost is None
+        exact = not tail
+        if tail:  # no data chunk after it: the summary says how many were written, else estimate from size
+            later = any(d[3] is None for d in damage if d[0] > offset)
+            if not later and isinstance(written, int) and not isinstance(written, bool) and written >= samples:
+                lost, exact = written - samples, True
+            else:
+                lost = -(-(stop - offset) // (8 * nch))
+        info.append({"offset": offset, "bytes": stop - offset, "first_sample": first, "t": first / header["fs"],
+                     "samples": lost, "seconds": lost / header["fs"], "exact": exact, "tail": tail})
     channels = {name: flat[j::nch] for j, name in enumerate(names)}
-    return Record(path, header, channels, events, summary, last_kind == b"SUMM", end < len(data), samples)
+    rec = Record(path, header, channels, events, summary, last_kind == b"SUMM",
+                 bool(damage) and damage[-1][1] == len(data), samples, info)
+    if strict and rec.damage:
+        raise RecordError(f"{rec.damage_text()}; refused (strict)")
+    return rec

@@ -12,7 +12,8 @@ small deterministic plant so the whole rig runs on it:
 * carts: mass, motor force per volt and back-EMF plus viscous damping, moving
   relative to floors that are rigid with the table (no reaction on the table);
 * sensors: encoders quantized, accelerometers with their sensitivities (table
-  -1 g/V, floors 1 g/V) plus a constant bias, digital inputs from ``di_state``;
+  -1 g/V, floors 1 g/V, carts 1 g/V on AI3/AI4: the floor's acceleration plus
+  the cart's own) plus a constant bias, digital inputs from ``di_state``;
 * faults are scheduled with :meth:`HIL.inject`, a subset of the twin card's
   ``inject`` (same kinds, channels and values) so one test drives both;
 * time advances by one period per ``task_read`` (plus ``stall`` seconds once if
@@ -75,12 +76,12 @@ class DigitalState(enum.IntEnum):
 class Plant:
     """Deterministic rig physics behind the double (SI units, explicit Euler)."""
 
-    def __init__(self, payload=0.0, cart_mass=R.CART_MASS + R.CART_WEIGHT_MASS, acc_bias=(0.05, -0.03, 0.02)):
+    def __init__(self, payload=0.0, cart_mass=R.CART_MASS + R.CART_WEIGHT_MASS, acc_bias=(0.05, -0.03, 0.02, 0.01, -0.04)):
         self.table_mass = R.TABLE_STAGE_MASS + payload
         self.cart_mass = cart_mass
         self.cart_b = R.CART_MOTOR_KT * R.CART_GEARBOX / (R.CART_MOTOR_RM * R.CART_PINION_RADIUS)
         self.cart_c = R.CART_VISCOUS + self.cart_b * R.CART_MOTOR_KT * R.CART_GEARBOX / R.CART_PINION_RADIUS
-        self.acc_bias = list(acc_bias)  # m/s^2 on AI0..AI2, removed by the rig at start
+        self.acc_bias = list(acc_bias)  # m/s^2 on AI0..AI4, removed by the rig at start
         self.x = [0.0, 0.0, 0.0]  # table, cart1, cart2 (carts relative to their floor), m
         self.v = [0.0, 0.0, 0.0]
         self.a = [0.0, 0.0, 0.0]
@@ -98,6 +99,9 @@ class Plant:
     def ai(self, ch):
         if ch == R.AI_TABLE_ACC:
             return R.TABLE_ACCEL_SENS * (self.a[0] + self.acc_bias[0])
+        if ch in (R.AI_CART1_ACC, R.AI_CART2_ACC):  # the cart's absolute acceleration: its floor's plus its own
+            j = 1 if ch == R.AI_CART1_ACC else 2
+            return R.CART_ACCEL_SENS * (self.a[0] + self.a[j] + self.acc_bias[ch])
         return R.FLOOR_ACCEL_SENS * (self.a[0] + self.acc_bias[ch])
 
     def enc(self, ch):

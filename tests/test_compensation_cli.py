@@ -121,6 +121,10 @@ def test_tampered_bundle_from_cli_is_refused(tmp_path, fit_file, capsys):
 
 def test_rhp_zero_fit_reports_reflection(tmp_path, capsys):
     fit = _write_fit(tmp_path / "nmp.json", *nonminimum_phase())
+    # the reflected all-pass's lag is not reached within 0.5 dB / 3 deg at 30 dB: accepted explicitly
     assert main(["compensate", str(fit), "--fs", "1000", "--band", "0", "10", "--max-hf-gain", "30",
-                 "-o", str(tmp_path / "n.json"), "--json"]) == 0
-    assert json.loads(capsys.readouterr().out)["rhp"] == "reflect"
+                 "--accept-tolerance", "-o", str(tmp_path / "n.json"), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["rhp"] == "reflect"
+    assert summary["tolerance"]["met"] is False and summary["tolerance"]["accepted"] is True
+    assert load_bundle(tmp_path / "n.json").filters["table_cmd"].provenance["design"]["tolerance"]["accepted"]

@@ -44,7 +44,7 @@ def test_quick_demo_runs_and_writes_every_figure(demo):
 
 
 def test_modes_and_building_match_the_twin(demo):
-    from rths_design.stability import twin_structure
+    from rths_design.workflows.twin_truth import twin_structure
     from rths_design.sysid.building import ShearBuilding
 
     _, out, summary, _ = demo
@@ -173,7 +173,7 @@ def test_realization2_reproduces_the_full_test_and_its_margin_holds(demo):
 
     steps = demo[2]["steps"]
     r2 = steps["realization2"]
-    assert r2["washout_hz"] == pytest.approx(0.1) and r2["settle_s"] == pytest.approx(2.0)  # the standard path
+    assert r2["washout_hz"] == pytest.approx(0.2) and r2["settle_s"] == pytest.approx(30.0)  # the standard path
     assert all(not run["tripped"] for run in r2["runs"][:1 + len(r2["earthquakes"])])  # BLWN and earthquakes
     assert len(r2["modes"]) == 2
     for m in r2["modes"]:

@@ -96,3 +96,74 @@ def test_evaluate_cli_json_and_bad_input(tmp_path, capsys):
     assert len(err) == 1 and "different sample rates" in err[0]
     with pytest.raises(InputError, match="identically zero"):
         nrmse([1.0, 2.0], [0.0, 0.0])
+
+
+# --- a hybrid test compared as a lab compares it ------------------------------------------------
+
+def _hybrid_pair(delay, num_lag, sensor, gains, n=30000):
+    """A full test and a Realization 1 record built from the same true motion, with known lags and sensitivities.
+
+    The hybrid test runs ``delay`` s behind the reference; its ``num_*`` channels lag physical time by
+    ``num_lag``; every accelerometer reads ``sensor`` s late and ``gains[ch]`` times too much.
+    """
+    t = np.arange(n) / FS
+    window = signal.windows.tukey(n, 0.2)
+    xg, x1 = 0.01 * _band_noise(n, 7, hi=4.0) * window, 0.004 * _band_noise(n, 8, hi=4.0) * window
+    a1, a2 = _band_noise(n, 9, hi=5.0) * window, _band_noise(n, 10, hi=5.0) * window
+
+    def at(x, lag):  # x(t - lag)
+        return np.interp(t - lag, t, x)
+
+    reference = Record(FS, {"table_pos": xg, "floor1_acc": gains["floor1_acc"] * at(a1, sensor),
+                            "floor2_acc": gains["floor2_acc"] * at(a2, sensor)})
+    test = Record(FS, {"table_pos": at(xg + x1, delay), "table_cmd": at(xg + x1, delay - 0.001),
+                       "floor2_acc": gains["floor2_acc"] * at(a2, delay + sensor),
+                       "num_a1": at(a1, delay + num_lag), "num_x1": at(x1, delay + num_lag)},
+                  metadata={"test": {"realization": 1, "num_time_lag": num_lag, "delays": {"sensor": sensor}}})
+    return reference, test
+
+
+def test_lab_errors_undo_the_lags_and_the_sensitivities():
+    from rths_design.evaluation import lab_errors
+
+    gains = {"floor1_acc": 0.984, "floor2_acc": 1.02}
+    reference, test = _hybrid_pair(delay=0.0123, num_lag=0.0046, sensor=0.0041, gains=gains)
+    errors, lag = lab_errors(reference, test, gains=gains)
+    assert lag == pytest.approx(0.0123, abs=2e-5)
+    for ch in ("floor1_acc", "floor2_acc"):
+        assert errors[ch]["nrmse"] < 2e-3, ch
+    # nominal sensitivities: the numerical floor (true units) against floor 1's sensor reading 0.984 of it
+    nominal, _ = lab_errors(reference, test)
+    assert nominal["floor1_acc"]["nrmse"] == pytest.approx(abs(1 - gains["floor1_acc"]) / gains["floor1_acc"],
+                                                           rel=0.05)
+    assert nominal["floor2_acc"]["nrmse"] < 2e-3  # the same sensor in both tests: its gain cancels
+    # not aligned: the 12.3 ms lag is an error of about w d on each floor
+    raw, zero = lab_errors(reference, test, gains=gains, align=False)
+    assert zero == 0.0 and min(r["nrmse"] for r in raw.values()) > 0.05
+
+
+def test_evaluate_compares_a_hybrid_test_with_its_numerical_floor_and_gains(tmp_path, capsys):
+    from rths_design.sysid.building import ShearBuilding
+    from rths_design.sysid.delays import sensor_calibration
+    from rths_runtime.jsonio import write_json
+
+    gains = {"floor1_acc": 0.984, "floor2_acc": 1.02}
+    reference, test = _hybrid_pair(delay=0.0123, num_lag=0.0046, sensor=0.0041, gains=gains)
+    ref_path, test_path, model = tmp_path / "ref.npz", tmp_path / "r1.npz", tmp_path / "building.json"
+    save_record(reference, ref_path)
+    save_record(test, test_path)
+    doc = ShearBuilding((3.15, 2.45), (462.0, 620.0), (1.47, 0.73)).to_dict()
+    write_json(model, dict(doc, sensor_gains=sensor_calibration(gains)))
+    assert main(["evaluate", str(test_path), "--reference", str(ref_path), "--gains", str(model), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["realization"] == 1 and out["alignment_s"] == pytest.approx(0.0123, abs=2e-5)
+    assert out["gains"] == dict(gains, table_acc=1.0)
+    assert max(r["nrmse"] for r in out["responses"].values()) < 2e-3
+    assert main(["evaluate", str(test_path), "--reference", str(ref_path)]) == 0
+    text = capsys.readouterr().out
+    assert "nominal sensitivities" in text and "lag +12.30 ms" in text
+    # a building without sensitivities is refused with one line naming the option
+    write_json(model, doc)
+    assert main(["evaluate", str(test_path), "--reference", str(ref_path), "--gains", str(model)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--gains" in err[0] and "sensor_gains" in err[0]

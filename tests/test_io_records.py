@@ -238,9 +238,13 @@ def test_native_record_with_torn_tail_keeps_complete_chunks(tmp_path):
     data = path.read_bytes()  # what a crash right now would leave, before the summary chunk
     writer.close()
     path.write_bytes(data + b"DATA\xff\xff")  # plus a chunk cut short
-    rec = load_record(path)
+    from rths_runtime.log import RecordDamageWarning
+
+    with pytest.warns(RecordDamageWarning, match="torn.rec: damaged record: 1 damaged span, first at byte"):
+        rec = load_record(path)
     np.testing.assert_array_equal(rec["x"], np.arange(20.0))
     assert rec.metadata["closed"] is False and rec.metadata["truncated"] is True
+    assert rec.partial and rec.damage[0]["tail"] and rec.damage[0]["first_sample"] == 20
 
 
 def test_mat_simulink_structure_with_time(tmp_path):

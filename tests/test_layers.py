@@ -10,12 +10,15 @@
 
 Imports inside functions count (they are where the design side keeps its heavy ones).  Every exception that
 exists today is listed once, in :data:`EXCEPTIONS`; an exception that no longer occurs fails too, so the list
-only shrinks.
+only shrinks (it is empty: no design module outside the twin's users reads the twin).  The twin rule is also
+checked at run time: every other design module, imported in a fresh interpreter, leaves ``rths_runtime.twin``
+unloaded.
 """
 
 from __future__ import annotations
 
 import ast
+import subprocess
 import sys
 from pathlib import Path
 
@@ -38,12 +41,9 @@ TWIN_USERS = ("rths_design.workflows", "rths_design.lab", "rths_design.compensat
 #: Third-party packages the runtime outside twin/ may import: Quanser's SDK and its numpy, in the card only.
 SDK = {"rths_runtime.card": {"quanser", "numpy"}}
 
-#: The exceptions that exist today: (importing module, imported module) -> why.
-EXCEPTIONS = {
-    ("rths_design.bundles", "rths_runtime.twin.params"): "nominal rig masses from the twin's parameters",
-    ("rths_design.stability.driveloop", "rths_runtime.twin.params"): "nominal cart drive of the twin",
-    ("rths_design.stability.structure", "rths_runtime.twin.params"): "nominal structure of the twin",
-}
+#: The exceptions that exist today: (importing module, imported module) -> why.  None: a design for a rig
+#: takes every physical number identified or given (the twin's truth is in rths_design.workflows.twin_truth).
+EXCEPTIONS = {}
 
 
 def _module_name(path):
@@ -146,3 +146,44 @@ def test_the_checker_sees_a_bad_import(tmp_path, monkeypatch, where, source, lin
     else:
         ((place, message),) = found.values()
         assert place == f"{where}/probe.py:{line}" and rule in message
+
+
+def _design_modules():
+    """Every ``rths_design`` module that is not a twin user (:data:`TWIN_USERS`)."""
+    names = [_module_name(path) for path in sorted((REPO / "rths_design").rglob("*.py"))
+             if "__pycache__" not in path.parts]
+    return [n for n in names if not any(_within(n, p) for p in TWIN_USERS)]
+
+
+_PROBE = """
+import importlib, sys
+loaded = {}
+for name in sys.argv[1:]:
+    importlib.import_module(name)
+    twin = sorted(m for m in sys.modules if m == "rths_runtime.twin" or m.startswith("rths_runtime.twin."))
+    if twin:
+        print(name + ": " + ", ".join(twin))
+        break
+"""
+
+
+def test_no_design_module_loads_the_twin():
+    """Imported in a fresh interpreter, no design module outside the twin's users loads ``rths_runtime.twin``.
+
+    All of them are imported in one process (an import only adds modules), stopping at the first that
+    loaded the twin, and named.  This is the import graph at run time; imports inside functions are the
+    source check's (:func:`test_imports_follow_the_layers`).
+    """
+    modules = _design_modules()
+    assert len(modules) > 50 and "rths_design.bundles" in modules and "rths_design.stability.driveloop" in modules
+    done = subprocess.run([sys.executable, "-c", _PROBE, *modules], capture_output=True, text=True, timeout=300,
+                          cwd=REPO)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout == "", f"loads the twin: {done.stdout.strip()}"
+
+
+def test_the_probe_sees_a_module_that_loads_the_twin():
+    """The same probe reports the first module after which the twin is loaded (the check can fail)."""
+    done = subprocess.run([sys.executable, "-c", _PROBE, "rths_design.bundles", "rths_runtime.twin.params"],
+                          capture_output=True, text=True, timeout=300, cwd=REPO)
+    assert done.stdout.startswith("rths_runtime.twin.params: rths_runtime.twin")

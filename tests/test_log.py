@@ -95,15 +95,27 @@ def _chunk_ends(data):
     return ends
 
 
-def test_corrupt_chunk_stops_reading(tmp_path):
+def test_corrupt_chunk_is_reported_and_the_chunks_after_it_recovered(tmp_path):
+    """A CRC error mid-record loses that chunk only (its samples NaN, their times kept), and says so."""
     path = tmp_path / "c.rec"
     _write(path, 300, flush_period=0.05)
     data = bytearray(path.read_bytes())
     second = data.index(b"DATA", data.index(b"DATA") + 4)
-    data[second + 40] ^= 0xFF  # flip bits inside the second data chunk's payload
+    data[second + 40] ^= 0xFF  # flip bits inside the second data chunk's payload (samples 50..99)
     path.write_bytes(bytes(data))
     rec = read_record(path)
-    assert rec.samples == 50 and rec.truncated and not rec.closed
+    assert rec.samples == 300 and rec.closed and not rec.truncated and rec.partial
+    (d,) = rec.damage
+    assert d["offset"] == second and d["first_sample"] == 50 and d["samples"] == 50 and d["exact"]
+    assert d["t"] == pytest.approx(0.050) and d["seconds"] == pytest.approx(0.050) and not d["tail"]
+    ai0 = rec.channels["ai0"]
+    assert all(math.isnan(v) for v in ai0[50:100])
+    assert list(ai0[:50]) + list(ai0[100:]) == [-float(k) for k in range(50)] + [-float(k) for k in range(100, 300)]
+    assert rec.read_fraction == pytest.approx(250 / 300)
+    text = rec.damage_text()
+    assert f"byte {second}" in text and "50 samples (0.050 s, 16.7 % of the run) lost" in text and "c.rec" in text
+    with pytest.raises(RecordError, match="damaged record.*refused"):
+        read_record(path, strict=True)
 
 
 def test_bad_files_name_the_file(tmp_path):

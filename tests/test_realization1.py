@@ -136,7 +136,7 @@ def test_earthquakes_within_5_percent_nrmse(design, ground_motions_dir, name):
             check_test_feasible(design["bundle"], xg * scale)
             break
         except TestError as exc:
-            scale *= 0.95 * float(re.search(r"at most ([0-9.e+-]+)", str(exc)).group(1))
+            scale *= 0.95 * float(re.search(r"largest scale that passes is ([0-9.e+-]+)", str(exc)).group(1))
     full, top, num_a1, _ = run_pair(design, xg * scale)
     e1 = lowpassed_nrmse(num_a1, full[:, 0], FS)
     e2 = lowpassed_nrmse(top[:, 1], full[:, 1], FS)

@@ -13,7 +13,8 @@ from scipy import signal
 
 from rths_design.bundles import build_test_bundle
 from rths_design.cli import main
-from rths_design.compensation.mass_path import (MASS_BAND, MASS_HF_START, drift_filter, mass_path_compensator,
+from rths_design.compensation.mass_path import (DEFAULT_WASHOUT_HZ, MASS_BAND, MASS_HF_START, drift_filter,
+                                                drift_polynomials, mass_path_compensator,
                                                 mass_path_lead, sensor_model)
 from rths_design.compensation.statespace import prediction_row
 from rths_design.errors import InputError
@@ -29,8 +30,12 @@ from rths_runtime.dsp import DiscreteModel, InstabilityDetector
 from rths_runtime.loops import ground_from_displacement, run_test
 from rths_runtime.twin.card import TwinCard
 from rths_runtime.twin.params import TwinParams
+from rths_design.workflows.twin_truth import weigh
 
 FS = 1000.0
+#: The nominal twin's floor plate and cart as a lab weighs them (the masses a Realization 2 bundle needs).
+WEIGHED = weigh()
+MASSES = {"rig_floor_mass": WEIGHED["floor"], "cart_mass": WEIGHED["cart"]}
 
 
 def building():
@@ -46,7 +51,8 @@ def r1_doc():
 
 @pytest.fixture(scope="module")
 def r2_doc():
-    return build_test_bundle(2, building(), 1, FS, delays={"sensor": 0.0045}, compensators={"mass": "auto"})
+    return build_test_bundle(2, building(), 1, FS, delays={"sensor": 0.0045}, compensators={"mass": "auto"},
+                             **MASSES)
 
 
 # --- bundle: round trip and refusals -----------------------------------------------
@@ -93,19 +99,20 @@ def test_bad_documents_name_the_problem(r1_doc):
 
 def test_realization2_needs_the_mass_path_compensator():
     with pytest.raises(InputError, match="needs a compensator for role 'mass'"):
-        build_test_bundle(2, building(), 1, FS, delays={"sensor": 0.0045})
+        build_test_bundle(2, building(), 1, FS, delays={"sensor": 0.0045}, **MASSES)
 
 
 def test_a_mass_path_gain_at_or_above_one_is_refused():
     with pytest.raises(InputError, match="high-frequency loop gain"):
         build_test_bundle(2, building(), 1, FS, delays={"sensor": 0.0045}, compensators={"mass": "lead"},
-                          mass_lead_gain=1.5)
+                          mass_lead_gain=1.5, **MASSES)
 
 
 def test_infeasible_scale_is_refused_before_any_motion(r1_doc):
     card = TwinCard(config="top", fs=FS)
     rig = R.Rig(card, "top", fs=FS, settle=0.05)
-    with pytest.raises(TestError, match="the scale must be at most"):
+    # the whole-test preflight names the binding limit and the largest passing scale
+    with pytest.raises(TestError, match=r"table stroke would reach .* the largest scale that passes is 0\.\d+ times"):
         run_test(rig, loads_test_bundle(json.dumps(r1_doc)), 4.0 * blwn(20, fs=FS, seed=1, rms_acc=0.5))
     assert not rig.started and card.t == 0.0  # the twin never advanced: nothing moved
 
@@ -152,7 +159,7 @@ def _integrate(A, B, x0, u, h):
 
 
 def test_drift_filter_is_unity_in_the_band_and_bounded_for_a_bias():
-    d = drift_filter(0.1, FS)
+    d = drift_filter(DEFAULT_WASHOUT_HZ, FS)
     m = DiscreteModel(d)
     w = 2 * np.pi * 1.32
     t = np.arange(60000) / FS
@@ -162,14 +169,44 @@ def test_drift_filter_is_unity_in_the_band_and_bounded_for_a_bias():
         m.advance()
         out[k] = m.output("v"), m.output("a")
     tail = slice(40000, None)
-    # D(jw) - 1 = -(4 wc^3 jw + wc^4)/(jw + wc)^4: |.| ~ 4 (0.1/1.32)^3 = 0.2 %
-    assert np.max(np.abs(out[tail, 1] - np.sin(w * t[tail]))) < 0.005
-    assert np.max(np.abs(out[tail, 0] + np.cos(w * (t[tail] - 0.5 / FS)) / w)) < 0.005 / w
+    # D(s) = 1 - (21 wc^5 s^2 + 7 wc^6 s + wc^7) / (s + wc)^7 written out here, independent of the design code
+    wc = 2 * np.pi * DEFAULT_WASHOUT_HZ
+    s = 1j * w
+    dj = 1 - (21 * wc ** 5 * s ** 2 + 7 * wc ** 6 * s + wc ** 7) / (s + wc) ** 7
+    assert abs(dj - 1) < 0.002  # 0.15 % at 1.32 Hz, about 21 (wc / w)^5
+    # the held input lags its samples by half a sample, the outputs are read at the held interval's middle
+    a_exact = np.abs(dj) * np.sin(w * t[tail] + np.angle(dj))
+    v_exact = -np.abs(dj) * np.cos(w * t[tail] + np.angle(dj)) / w
+    assert np.max(np.abs(out[tail, 1] - a_exact)) < 1e-3
+    assert np.max(np.abs(out[tail, 0] - v_exact)) < 1e-3 / w
+    # a constant input (a bias left after the settle): the step response of x = D / s^2 (scipy, continuous), a
+    # transient of 5.5 / wc^2 times it at most, then no offset
     bias = DiscreteModel(d)
+    x = np.empty(150000)
+    for k in range(x.size):
+        bias.u[0] = 1e-3
+        bias.advance()
+        x[k] = bias.output("x")
+    _, ref = signal.step(([1, 7 * wc, 21 * wc ** 2, 35 * wc ** 3, 35 * wc ** 4, 0], np.poly([-wc] * 7)),
+                         T=np.arange(x.size) / FS)
+    assert np.max(np.abs(x)) == pytest.approx(1e-3 * np.max(np.abs(ref)), rel=1e-3)
+    assert np.max(np.abs(ref)) == pytest.approx(5.51 / wc ** 2, rel=0.01)
+    assert abs(x[-1]) < 1e-6 * np.max(np.abs(x))
+
+
+def test_drift_filter_generalizes_the_fourth_order_form():
+    # order 4 with 2 zeros is the former D(s) = s^2 (s^2 + 4 w s + 6 w^2) / (s + w)^4: a bias offsets by 6 / w^2
+    num, den = drift_polynomials(0.1, order=4, zeros=2)
+    wc = 2 * np.pi * 0.1
+    assert np.allclose(num, np.polymul([1, 0, 0], [1, 4 * wc, 6 * wc * wc]), rtol=1e-12)
+    assert np.allclose(den, np.poly([-wc] * 4), rtol=1e-12)
+    bias = DiscreteModel(drift_filter(0.1, FS, order=4, zeros=2))
     for _ in range(150000):
         bias.u[0] = 1e-3
         bias.advance()
-    assert bias.output("x") == pytest.approx(6e-3 / (2 * np.pi * 0.1) ** 2, rel=1e-3)
+    assert bias.output("x") == pytest.approx(6e-3 / wc ** 2, rel=1e-3)
+    with pytest.raises(InputError, match="zeros < order"):
+        drift_polynomials(0.1, order=3, zeros=3)
 
 
 def test_mass_path_lead_matches_its_continuous_design():
@@ -312,6 +349,9 @@ def test_cli_bundle_and_run(tmp_path, capsys):
     assert main(["excite", "blwn", "--duration", "6", "--rms", "0.1", "-o", str(motion)]) == 0
     rec = tmp_path / "run.rec"
     assert main(["run", "--rig", "twin:top", "--bundle", str(out), "--motion", str(motion), "-o", str(rec)]) == 0
+    err = capsys.readouterr().err
+    # before it runs: the preflight's predicted peaks against the limits and the largest passing scale
+    assert "preflight: predicted peaks" in err and "table_stroke" in err and "accepted: the largest scale" in err
     r = read_record(rec)
     assert r.closed and r.samples == 6000 and "num_x1" in r.channels and r.metadata["test"]["realization"] == 1
     capsys.readouterr()
@@ -323,9 +363,10 @@ def test_cli_bundle_and_run(tmp_path, capsys):
     assert main(["run", "--rig", "twin:top", "--bundle", str(out), "--motion", str(motion), "--scale", "40", "-o",
                  str(tmp_path / "y.rec")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "scale must be at most" in err[0]
+    assert len(err) == 1 and "the largest scale that passes is" in err[0]
     assert not (tmp_path / "y.rec").exists()
-    assert main(["bundle", "--realization", "2", "--building", str(model), "--split", "1", "-o",
+    assert main(["bundle", "--realization", "2", "--building", str(model), "--split", "1", "--delay",
+                 "sensor=0.0045", "--floor-mass", str(WEIGHED["floor"]), "--cart-mass", str(WEIGHED["cart"]), "-o",
                  str(tmp_path / "r2.json")]) == 2
     assert "compensator for role 'mass'" in capsys.readouterr().err
 

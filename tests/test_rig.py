@@ -137,7 +137,7 @@ def test_bad_parameters_name_themselves(kwargs, match):
         ("table", [0], [0], [0]),
         ("full", [0, 1, 2], [0, 1, 2], [0]),
         ("top", [0, 2], [0, 2], [0]),
-        ("bottom", [0, 1], [0, 1], [0, 1]),
+        ("bottom", [0, 1, 3], [0, 1], [0, 1]),  # AI3: the free cart's accelerometer
     ],
 )
 def test_channel_map(config, ai, enc, ao):
@@ -162,13 +162,15 @@ def test_calibration_bias_and_zeroing(monkeypatch):
     rig = R.Rig(card, "bottom", settle=SETTLE)
     rig.start()
     try:
-        assert rig._bias == pytest.approx(hil.plant.acc_bias[:2], abs=1e-12)  # AI0, AI1
+        bias = hil.plant.acc_bias
+        assert rig._bias == pytest.approx([bias[0], bias[1], bias[3]], abs=1e-12)  # AI0, AI1, AI3 (cart 1)
         truth = []
         for k in range(400):
             s = rig.read()
             assert s.k == k and s.t == pytest.approx(k / FS)
             truth.append((s.table_pos, hil.plant.x[0] - 0.0123, s.table_acc, hil.plant.a[0],
-                          s.floor1_acc, s.cart1_pos, hil.plant.x[1] + 0.02))
+                          s.floor1_acc, s.cart1_pos, hil.plant.x[1] + 0.02, s.cart1_acc,
+                          hil.plant.a[0] + hil.plant.a[1]))
             rig.write(smooth(s.t, 0.004, 0.4), cart1_ref=smooth(s.t, 0.01, 0.4))
     finally:
         rig.shutdown()
@@ -178,6 +180,9 @@ def test_calibration_bias_and_zeroing(monkeypatch):
     np.testing.assert_allclose(arr[:, 2], arr[:, 3], atol=1e-12)
     np.testing.assert_allclose(arr[:, 4], arr[:, 3], atol=1e-12)
     assert np.max(np.abs(arr[:, 5] - arr[:, 6])) <= R.CART_M_PER_COUNT
+    # the cart's accelerometer (AI3): the cart's absolute acceleration, floor's plus its own, bias removed
+    np.testing.assert_allclose(arr[:, 7], arr[:, 8], atol=1e-12)
+    assert np.max(np.abs(arr[:, 8] - arr[:, 3])) > 0.1  # the cart did accelerate relative to its floor
     assert np.max(np.abs(arr[:, 3])) > 0.5  # the table did accelerate
 
 
@@ -248,6 +253,8 @@ CASES = {
                     "cart_stroke", "cart1_pos"),
     "table_acc": (("bias", "ai0", AT, math.inf, 4.0), {}, "table_acc", "table_acc"),
     "floor_acc": (("bias", "ai2", AT, math.inf, 5.0), {}, "floor_acc", "floor2_acc"),
+    "cart_acc": (("bias", "ai3", AT, math.inf, 5.0), {}, "cart_acc", "cart1_acc"),  # the free cart's sensor
+    "cart_nonfinite_sensor": (("nonfinite", "ai3", AT, math.inf, None), {}, "nonfinite", "ai3"),
     "table_current": (None, {"limits": {"table_current": 0.03}}, "table_current", "table_current"),
     "cart_voltage": (None, {"limits": {"cart_voltage": 0.5}}, "cart_voltage", "ao1"),
     "ref_velocity": (None, {}, "ref_velocity", "table_cmd"),

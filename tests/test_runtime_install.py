@@ -188,7 +188,8 @@ def test_a_compensated_playback_runs_on_the_quanser_double(lab_pc, tmp_path):
     assert "3000 samples" in out.stdout and str(rec) in out.stdout
     record = load_record(rec)
     assert record.metadata["closed"] and record.n == 3000
-    assert record.metadata["compensator"] == {"path": str(comp), "filter": "table", "command": "table"}
+    assert record.metadata["compensator"] == {"path": str(comp), "filter": "table", "command": "table",
+                                              "tolerance": None}  # a bundle from before the tolerance gate
     filtered = load_bundle(comp, fs=FS).make_filter("table").run(load_record(cmd)["table_cmd"].tolist())
     np.testing.assert_allclose(record["table_cmd"], filtered, rtol=0, atol=1e-12)
     assert np.max(np.abs(record["table_pos"] - record["table_cmd"])) < 1e-3

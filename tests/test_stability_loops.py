@@ -10,9 +10,24 @@ from rths_design.errors import InputError
 from rths_design.stability import rightmost_roots
 from rths_design.stability.feasibility import cart_demand
 from rths_design.stability import (Stories, continuous_equivalent, realization1, realization2,
-                                   reference_frf, twin_structure)
+                                   reference_frf)
+from rths_design.workflows.twin_truth import twin_structure
 
 F = np.linspace(0.2, 8.0, 300)
+#: The twin's structure and floor-1 budget: the truth these loops are checked against.
+ST, BUDGET = twin_structure()
+#: Realization 2's weighed masses on the twin: floor 1 with the cart, and the cart (kg).
+MASSES = {"rig_floor_mass": BUDGET["plate"] + BUDGET["cart"], "cart_mass": BUDGET["cart"]}
+
+
+def r1(**kwargs):
+    """Realization 1 of the twin's structure."""
+    return realization1(ST, **kwargs)
+
+
+def r2(structure=None, **kwargs):
+    """Realization 2 of the twin's structure (or ``structure``) with the twin's weighed masses."""
+    return realization2(ST if structure is None else structure, **dict(MASSES, **kwargs))
 
 
 def _ref_modes(st):
@@ -23,7 +38,7 @@ def _ref_modes(st):
     return np.sqrt(w2) / (2 * np.pi)
 
 
-@pytest.mark.parametrize("build", [realization1, realization2])
+@pytest.mark.parametrize("build", [r1, r2])
 def test_ideal_loops_reproduce_the_reference(build):
     st, _ = twin_structure()
     loop = build()
@@ -41,24 +56,24 @@ def test_realization2_mass_bookkeeping():
     for mode in ("force", "position"):
         err = {}
         for mc in ("dm", "paper", "none"):
-            pred = realization2(mass_correction=mc, cart_mode=mode).frf(F, tau=0.0)["floor1"]
+            pred = r2(mass_correction=mc, cart_mode=mode).frf(F, tau=0.0)["floor1"]
             err[mc] = np.max(np.abs(pred - ref)) / np.max(np.abs(ref))
         assert err["dm"] < 1e-9
         assert err["paper"] > 0.5 and err["none"] > 0.1
     # high-frequency loop gains (neutral type): force mode (m_AMD + dm) / (M_r - m_AMD),
     # about 0.7 (docs/stability.md); position mode dm / M_r
     Mr = budget["plate"] + budget["cart"]
-    gains = {mode: float(np.asarray(realization2(cart_mode=mode).open_loop().D).squeeze())
+    gains = {mode: float(np.asarray(r2(cart_mode=mode).open_loop().D).squeeze())
              for mode in ("force", "position")}
     assert gains["force"] == pytest.approx((budget["cart"] + budget["base"]) / budget["plate"],
                                            rel=1e-9)
     assert gains["position"] == pytest.approx(budget["base"] / Mr, rel=1e-9)
     # a mass compensator with high-frequency gain 1.5 makes the force-mode loop neutral
-    assert realization2(mass_compensator=1.5).margin().neutral
+    assert r2(mass_compensator=1.5).margin().neutral
 
 
 def test_loop_margin_is_exact_root_of_delta():
-    loop = realization2()
+    loop = r2()
     res = loop.margin()
     s = 1j * res.omega
     P = np.polyval(np.asarray(loop.P.num[0][0], float), s)
@@ -68,14 +83,14 @@ def test_loop_margin_is_exact_root_of_delta():
 
 
 def test_headroom_subtracts_named_delays():
-    base = realization2().margin().tau
-    loop = realization2(delays={"sensor": 0.001, "computation": 0.001})
+    base = r2().margin().tau
+    loop = r2(delays={"sensor": 0.001, "computation": 0.001})
     assert loop.tau == pytest.approx(0.002)
     assert loop.headroom() == pytest.approx(base - 0.002, rel=1e-12)
 
 
 def test_realization1_delay_lowers_damping_of_mode_two():
-    loop = realization1()
+    loop = r1()
     z0 = loop.modes(0.0)[1][1]
     z1 = loop.modes(0.002)[1][1]
     assert z1 < z0
@@ -90,21 +105,21 @@ def test_realization1_paper_shift_explained_by_shear_overestimate():
     # plate, 0.68 kg, counted in m2) raises it to about 3.73 Hz, and a small
     # residual delay lowers the damping (the higher peak)
     st, budget = twin_structure()
-    plain = realization1()
+    plain = r1()
     for tau in np.linspace(0.0, plain.margin().tau, 4):
         assert plain.modes(tau)[1][0] < 3.6
     g = (st.masses[1] + budget["base"]) / st.masses[1]
-    loop = realization1(sensor=g, delays={"actuator": 0.002})
+    loop = r1(sensor=g, delays={"actuator": 0.002})
     f2, z2 = loop.modes()[1]
     assert f2 == pytest.approx(3.74, abs=0.05)
-    assert z2 < realization1(sensor=g).modes(0.0)[1][1]
+    assert z2 < r1(sensor=g).modes(0.0)[1][1]
 
 
 def test_high_rise_top_and_reference():
     # four-story building: R2 with a three-story numerical top reproduces it
     st = Stories((3.0, 2.5, 2.5, 2.5), (460.0, 600.0, 600.0, 600.0), (1.8, 0.9, 0.9, 0.9))
     Mr = 2.2
-    loop = realization2(st, rig_floor_mass=Mr)
+    loop = r2(st, rig_floor_mass=Mr)
     ref = reference_frf(st, F)
     pred = loop.frf(F, tau=0.0)
     for key in ref:
@@ -125,8 +140,8 @@ def test_discrete_compensator_equivalent():
 def test_compensated_loop_margin_changes():
     # a lead compensator on the cart raises the margin of an actuator with lag
     G = ct.tf([1.0], [1 / (2 * np.pi * 15), 1.0])
-    lag = realization2(cart=G).margin().tau
-    lead = realization2(cart=G, compensator=ct.tf([1 / (2 * np.pi * 15), 1.0],
+    lag = r2(cart=G).margin().tau
+    lead = r2(cart=G, compensator=ct.tf([1 / (2 * np.pi * 15), 1.0],
                                                   [1 / (2 * np.pi * 150), 1.0])).margin().tau
     assert lead > lag
 
@@ -135,7 +150,7 @@ def test_feasibility_scales_linearly(ground_motions_dir):
     from rths_design.io.ground_motion import load_ground_motion
     gm = load_ground_motion(ground_motions_dir /
                             "ImperialValley1940_ElCentro_NS_180_PEER_IELC180.AT2")
-    loop = realization2(delays={"sensor": 0.001})
+    loop = r2(delays={"sensor": 0.001})
     a = cart_demand(loop, gm.acc, gm.dt, scale=0.05)
     b = cart_demand(loop, gm.acc, gm.dt, scale=0.1)
     assert b.stroke == pytest.approx(2 * a.stroke, rel=1e-9)
@@ -149,7 +164,7 @@ def test_feasibility_scales_linearly(ground_motions_dir):
 def test_feasibility_against_time_simulation(mode):
     # independent check of the stroke: simulate the delay-free corrected loop
     # in state space (python-control forced_response) for a short pulse
-    loop = realization2(cart_mode=mode)
+    loop = r2(cart_mode=mode)
     dt = 0.002
     t = np.arange(0, 40, dt)
     acc = np.sin(2 * np.pi * 1.0 * t) * np.exp(-((t - 10) / 3) ** 2)
@@ -175,7 +190,25 @@ def test_feasibility_against_time_simulation(mode):
 ])
 def test_bad_loop_input(kwargs, match):
     with pytest.raises(InputError, match=match):
-        realization2(**kwargs)
+        r2(**kwargs)
+
+
+@pytest.mark.parametrize("missing", ["structure", "rig_floor_mass", "cart_mass"])
+def test_realization2_takes_no_default_for_a_physical_number(missing):
+    kwargs = dict(MASSES, structure=ST)
+    kwargs[missing] = None
+    with pytest.raises(InputError, match=f"^{missing}: Realization 2 needs"):
+        realization2(kwargs.pop("structure"), **kwargs)
+
+
+def test_loops_without_their_parts_are_refused():
+    with pytest.raises(InputError, match="structure: Realization 1 needs the reference building"):
+        realization1(None)
+    with pytest.raises(TypeError):
+        realization1()  # noqa: the structure is a required argument
+    doc = {"realization": 2, "cart": {}, "fs": 1000.0}
+    with pytest.raises(InputError, match="plant: cart_mode='drive' needs the rig's floor 1 and cart drive"):
+        realization2(cart_mode="drive", bundle=doc)
 
 
 def test_runtime_cart_servo_needs_compensation():
@@ -185,11 +218,11 @@ def test_runtime_cart_servo_needs_compensation():
     from rths_design.stability import cart_servo_tracking
 
     G = cart_servo_tracking()
-    plain = realization2(cart=G, cart_mode="position").margin()
+    plain = r2(cart=G, cart_mode="position").margin()
     assert plain.rhp_at_zero > 0 and plain.tau == 0.0
     wf = 2 * np.pi * 100.0
     K = ct.tf(G.den[0][0], G.num[0][0]) * ct.tf([wf ** 2], [1, 2 * 0.7 * wf, wf ** 2])
-    loop = realization2(cart=G, compensator=K, cart_mode="position")
+    loop = r2(cart=G, compensator=K, cart_mode="position")
     comp = loop.margin()
     assert comp.rhp_at_zero == 0 and 1e-3 < comp.tau < 1e-2
     a, b = (rightmost_roots(loop.open_loop(), t, count=1, N=40)[0].real

@@ -252,10 +252,13 @@ def test_margin_of_non_minimal_compensated_loops(max_hf_gain_db, kwargs):
     15 % in |L| and overstated the margin (6.34 ms reported for a true 3.84 ms)."""
     from rths_design.compensation import design_inverse
     from rths_design.stability import cart_servo_tracking, realization2
+    from rths_design.workflows.twin_truth import twin_structure
 
+    st, budget = twin_structure()
     G = cart_servo_tracking()
     C = design_inverse(G, 1.5e-3, (0, 10), fs=1000.0, max_hf_gain_db=max_hf_gain_db)
-    L = realization2(cart=G, compensator=C.tf, **kwargs).open_loop()
+    L = realization2(st, rig_floor_mass=budget["plate"] + budget["cart"], cart_mass=budget["cart"], cart=G,
+                     compensator=C.tf, **kwargs).open_loop()
     m = delay_margin(L)
     assert abs(np.squeeze(L(1j * m.omega))) == pytest.approx(1.0, abs=1e-9)
     assert m.tau == pytest.approx(_independent_first_crossing_delay(L), rel=1e-9)

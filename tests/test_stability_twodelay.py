@@ -48,8 +48,11 @@ def test_bad_window():
 
 def test_realization2_paths_sum_and_diagonal():
     from rths_design.stability.loops import realization2
+    from rths_design.workflows.twin_truth import twin_structure
 
-    loop = realization2(cart=ct.tf([1.0], [1 / (2 * np.pi * 60), 1.0]))
+    st, budget = twin_structure()
+    loop = realization2(st, rig_floor_mass=budget["plate"] + budget["cart"], cart_mass=budget["cart"],
+                        cart=ct.tf([1.0], [1 / (2 * np.pi * 60), 1.0]))
     La, Lb = loop.path_loops()
     w = np.array([3.0, 22.5, 300.0])
     L = loop.open_loop()

@@ -7,7 +7,13 @@ import numpy as np
 import pytest
 
 from rths_design.errors import InputError
-from rths_design.stability.uncertainty import realization2_headroom, worst_case
+from rths_design.stability.uncertainty import Realization2Headroom, worst_case
+from rths_design.workflows.twin_truth import twin_realization2_headroom, twin_structure
+
+#: The nominal twin's Realization 2 loop, ideal cart and sensor, no delay.
+realization2_headroom = twin_realization2_headroom()
+ST, BUDGET = twin_structure()
+MASSES = {"rig_floor_mass": BUDGET["plate"] + BUDGET["cart"], "cart_mass": BUDGET["cart"]}
 
 
 def bowl(p):
@@ -41,7 +47,7 @@ def test_vertex_minimum_beats_monte_carlo():
 
 def test_realization2_worst_case_on_process_pool():
     ranges = {"k1": (420.0, 500.0), "sensor": (0.0, 0.001)}
-    res = worst_case(ranges, grid=3, local=False)   # default: local process pool
+    res = worst_case(ranges, realization2_headroom, grid=3, local=False)   # default: local process pool
     direct = min(realization2_headroom({"k1": k, "sensor": 0.001}) for k in (420.0, 460.0, 500.0))
     assert res.value == pytest.approx(direct, rel=1e-12)
     assert res.params["sensor"] == 0.001
@@ -72,17 +78,26 @@ def test_unknown_r2_parameter():
         realization2_headroom({"k3": 1.0})
 
 
+def test_the_headroom_takes_no_default_for_a_physical_number():
+    with pytest.raises(InputError, match="structure: the Realization 2 headroom needs the reference building"):
+        Realization2Headroom(None, **MASSES)
+    with pytest.raises(InputError, match="cart_mass: the Realization 2 headroom needs it"):
+        Realization2Headroom(ST, rig_floor_mass=MASSES["rig_floor_mass"])({"k1": 460.0})
+    # an uncertain mass is a mass given
+    partial = Realization2Headroom(ST, rig_floor_mass=MASSES["rig_floor_mass"])
+    assert partial({"cart_mass": MASSES["cart_mass"]}) == realization2_headroom({})
+
+
 @pytest.mark.parametrize("extra", [{}, {"cart_mode": "position"},
                                    {"mass_compensator": 0.8, "mass_correction": "paper"}])
 def test_polynomial_fast_path_equals_loop_model(extra):
     import control as ct
 
-    from rths_design.stability import realization2, twin_structure
-    from rths_design.stability.uncertainty import Realization2Headroom
+    from rths_design.stability import realization2
 
-    st, _ = twin_structure()
-    objective = Realization2Headroom(compensator=ct.tf([0.01, 1.0], [0.002, 1.0]),
-                                     delays={"computation": 0.001}, **extra)
+    st = ST
+    objective = Realization2Headroom(st, compensator=ct.tf([0.01, 1.0], [0.002, 1.0]),
+                                     delays={"computation": 0.001}, **MASSES, **extra)
     rng = np.random.default_rng(0)
     for _ in range(4):
         p = {"k1": rng.uniform(420, 500), "m2": rng.uniform(2.3, 2.7),
@@ -93,5 +108,5 @@ def test_polynomial_fast_path_equals_loop_model(extra):
                                      st.damping),
                             cart=ct.tf([wc], [1, wc]),
                             compensator=ct.tf([0.01, 1.0], [0.002, 1.0]),
-                            delays={"computation": 0.001, "sensor": p["sensor"]}, **extra)
+                            delays={"computation": 0.001, "sensor": p["sensor"]}, **MASSES, **extra)
         assert fast == pytest.approx(loop.margin().tau - loop.tau, rel=1e-9, abs=1e-12)

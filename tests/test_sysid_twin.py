@@ -84,7 +84,7 @@ def test_path_delays_report_sensor_filter_apart_and_follow_fault_windows():
     card.inject("delay", "ai1", at=1.0, duration=1.0, value=2e-3)
     card.inject("delay", "enc1", at=0.0, value=0.5e-3)
     before, during = card.path_delays(t=0.5), card.path_delays(t=1.5)
-    assert sorted(before) == ["ai0", "ai1", "cart1", "table"]  # floor 2 is absent in bottom
+    assert sorted(before) == ["ai0", "ai1", "ai3", "cart1", "table"]  # floor 2 is absent in bottom; ai3: cart 1's accelerometer
     p = card.params
     ai1 = during["ai1"]
     assert (ai1.latch, ai1.hold, ai1.pure) == (0.0, 0.0, 2e-3) and before["ai1"].pure == 0.0

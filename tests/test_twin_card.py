@@ -436,3 +436,47 @@ def test_start_clock_at_another_rate_rediscretizes():
     for _ in range(11):
         ref.read_sample()
     assert card.truth()["table_pos"] == pytest.approx(ref.truth()["table_pos"], rel=1e-12)
+
+
+def test_cart_accelerometer_reads_the_free_carts_absolute_acceleration():
+    # AI3 on the free cart of ``bottom``: the cart's true absolute acceleration (truth(), floor's plus the cart's
+    # own) through the accelerometer's 2nd-order low-pass (scipy's lsim of that filter as the independent
+    # reference), plus its bias and noise, at 1 g/V.
+    from scipy import signal
+
+    fs = 1000.0
+    card = _open("bottom", fs=fs, ai=(1, 3), enc=(0, 1), seed=2)
+    p = card.params
+    bandwidth, zeta, _, noise, bias = p.accelerometer(3)
+    volts, truth = [], []
+    for k in range(3000):
+        ai, _, _ = card.read_sample()
+        volts.append(ai[1])
+        truth.append(card.truth()["cart1_acc"])
+        card.write_analog([rig.AO_CART1], [2.0 * math.sin(2 * math.pi * 3.0 * (k + 1) / fs)])
+    w = 2 * math.pi * bandwidth
+    t = np.arange(len(truth)) / fs
+    _, expected, _ = signal.lsim(([w * w], [1.0, 2 * zeta * w, w * w]), np.asarray(truth), t)
+    measured = np.asarray(volts) / rig.CART_ACCEL_SENS
+    err = measured[500:] - expected[500:] - bias / rig.CART_ACCEL_SENS
+    assert np.std(expected[500:]) > 1.0  # the cart did shake
+    assert abs(np.mean(err)) < 0.01 and np.std(err) < 1.5 * noise / rig.CART_ACCEL_SENS + 0.02 * np.std(expected)
+
+
+def test_cart_accelerometers_leave_the_other_channels_and_draws_unchanged(monkeypatch):
+    # The carts' sensors have their own noise stream and their variation is drawn after every other field: a seed
+    # gives AI0-AI2 the same noise and every earlier field the same unit as a twin without them.
+    from rths_runtime.twin import params as params_mod
+
+    varied = TwinCard("bottom", seed=7, variation=0.1).params
+    without = {k: v for k, v in params_mod.VARIATION_WEIGHTS.items() if not k.startswith("cart_accel")}
+    monkeypatch.setattr(params_mod, "VARIATION_WEIGHTS", without)
+    before = TwinCard("bottom", seed=7, variation=0.1).params
+    for f in dataclasses.fields(before):
+        if not f.name.startswith("cart_accel"):
+            assert getattr(varied, f.name) == getattr(before, f.name), f.name
+    assert varied.cart_accel_bandwidth != before.cart_accel_bandwidth  # and the carts' sensors do vary
+    a = _open("bottom", ai=(0, 1), seed=3)
+    b = _open("bottom", ai=(0, 1, 3), seed=3)
+    for _ in range(50):
+        assert a.read_sample()[0] == b.read_sample()[0][:2]

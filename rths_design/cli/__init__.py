@@ -9,20 +9,24 @@ Errors: anything derived from :class:`rths_design.errors.RthsError`,
 ``ValueError``, ``OSError`` or the runtime's errors is printed as one line,
 ``rths <command>: error: <message>``, with exit code 2; ``--debug`` shows the
 traceback instead (:func:`rths_runtime.cli.run_cli`, shared with
-``python -m rths_runtime``).
+``python -m rths_runtime``).  Option errors are one line too
+(:class:`rths_runtime.cli.ArgumentParser`), numbers are checked as they are
+parsed (:func:`rths_runtime.validate.option`), and the files a command reads
+and writes are checked before it runs (:func:`rths_runtime.cli.declare_files`):
+no input that is a folder, no output that is one of the inputs.
 """
 
 from __future__ import annotations
 
-import argparse
 import importlib
 import importlib.util
 import pkgutil
 import sys
+import warnings
 
 from rths_runtime.jsonio import dumps
 
-__all__ = ["main", "build_parser", "emit", "DESIGN_STACK"]
+__all__ = ["main", "build_parser", "emit", "restate_warnings", "DESIGN_STACK"]
 
 #: Import names of the design stack (the ``design`` extra of the package); ``rths`` needs them all, the
 #: runtime (``python -m rths_runtime``) none.
@@ -42,7 +46,9 @@ def build_parser():
         subcommand; parsed arguments carry ``command`` (the subcommand's name,
         or None) and the subcommand's ``func``.
     """
-    parser = argparse.ArgumentParser(
+    from rths_runtime.cli import ArgumentParser
+
+    parser = ArgumentParser(
         prog="rths",
         description="Real-time hybrid substructuring: design toolbox and runtime.",
     )
@@ -97,7 +103,46 @@ def main(argv=None):
     from rths_design.errors import RthsError
     from rths_runtime.cli import run_cli
 
-    return run_cli(build_parser(), argv, "rths", (RthsError,))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("default")
+        code = run_cli(build_parser(), argv, "rths", (RthsError,))
+    if code != 2:  # an error is its one line alone
+        restate_warnings(caught, f"rths {_command(argv)}".rstrip())
+    return code
+
+
+def _command(argv):
+    words = sys.argv[1:] if argv is None else list(argv)
+    return next((w for w in words if not w.startswith("-")), "")
+
+
+def restate_warnings(caught, prog):
+    """Print caught warnings as ours: one line each, ``PROG: warning: MESSAGE``, the same message once.
+
+    Numerical warnings (numpy's ``RuntimeWarning``) are counted into one line
+    instead of numpy's two per occurrence; the commands check what they write
+    for finiteness themselves.
+
+    Parameters
+    ----------
+    caught : list of warnings.WarningMessage
+        From ``warnings.catch_warnings(record=True)``.
+    prog : str
+        The command, for the prefix (``"rths fit"``).
+    """
+    numeric, seen = [], []
+    for w in caught:
+        text = " ".join(str(w.message).split())
+        if issubclass(w.category, RuntimeWarning):
+            numeric.append(text)
+        elif text not in seen:
+            seen.append(text)
+    for text in seen:
+        print(f"{prog}: warning: {text}", file=sys.stderr)
+    if numeric:
+        kinds = sorted(set(numeric), key=numeric.index)
+        print(f"{prog}: warning: {len(numeric)} numerical warning(s) in the computation: "
+              f"{'; '.join(kinds[:3])}{'; ...' if len(kinds) > 3 else ''}", file=sys.stderr)
 
 
 def _entry():  # console script

@@ -1,11 +1,15 @@
-"""``rths compensate``: design a compensator from a fit and export it as a filter bundle.
+"""``rths compensate``: design a compensator from a fit, gate it on a tolerance, export it as a filter bundle.
 
 ``rths compensate FIT.json --fs HZ --band LO HI [--method inverse|convex] [--max-hf-gain DB]
--o COMP.json [--json] [--plot [PNG]]`` reads a fit written by the identification step
-(``G(s) exp(-s tau)``), designs the analytic inverse or the convex optimum, discretises it
-(Tustin pre-warped at the band edge by default) into second-order sections, checks the
-discrete response against the continuous one over the band, and writes a sealed filter
-bundle that ``rths run --compensator`` and the runtime load.
+[--tolerance DB DEG] [--accept-tolerance] -o COMP.json [--json] [--plot [PNG]]`` reads a fit written by
+the identification step (``G(s) exp(-s tau)``), designs the analytic inverse or the convex optimum as
+the discrete filter that will run, predicts its band error on the fit and compares it with the
+tolerance (default 0.5 dB and 3 degrees).  Without ``--max-hf-gain`` it picks the least gain above the
+band that meets the tolerance (the automatic trade-off, up to ``--hf-ceiling``).  When the tolerance
+is not met it writes nothing and exits 2 with the best it reached and the options that would reach it,
+unless ``--accept-tolerance`` is given (the acceptance is recorded in the bundle).  The sealed filter
+bundle records the prediction, the tolerance and whether it was met or accepted; ``rths run
+--compensator`` and the runtime load it.
 """
 
 from __future__ import annotations
@@ -13,24 +17,33 @@ from __future__ import annotations
 from pathlib import Path
 
 from rths_design.cli import emit
-from rths_design.cli._common import subcommand
+from rths_design.cli._feedback import add_feedback_options, run_feedback
+from rths_design.cli._common import HERTZ, NONNEGATIVE, NUMBER, POSITIVE, check_band, subcommand, write_outputs
 
 __all__ = ["register"]
 
 
 def _arguments(p):
     p.add_argument("fit", metavar="FIT.json", help="fit file (rths.fit/1)")
-    p.add_argument("--fs", type=float, required=True, metavar="HZ", help="loop sample rate, Hz")
-    p.add_argument("--band", type=float, nargs=2, required=True, metavar=("LO", "HI"), help="band, Hz")
+    p.add_argument("--fs", type=POSITIVE, required=True, metavar="HZ", help="loop sample rate, Hz")
+    p.add_argument("--band", type=HERTZ, nargs=2, required=True, metavar=("LO", "HI"), help="band, Hz")
     p.add_argument("--method", choices=("inverse", "convex"), default="inverse",
-                   help="analytic pole-zero inverse or convex optimum with the same poles (default inverse)")
-    p.add_argument("--max-hf-gain", type=float, default=None, metavar="DB",
-                   help="bound on the compensator's gain above --hf-start, dB (default 12)")
-    p.add_argument("--hf-start", type=float, default=None, metavar="HZ",
+                   help="analytic pole-zero inverse, or the convex optimum over its discretized poles, kept only when "
+                        "it tracks better in the loop (default inverse)")
+    p.add_argument("--max-hf-gain", type=NUMBER, default=None, metavar="DB",
+                   help="bound on the compensator's gain above --hf-start, dB (default: the least bound up to "
+                        "--hf-ceiling that meets the tolerance)")
+    p.add_argument("--hf-ceiling", type=NUMBER, default=20.0, metavar="DB",
+                   help="highest bound the automatic trade-off may choose, dB (default 20)")
+    p.add_argument("--tolerance", type=POSITIVE, nargs=2, default=[0.5, 3.0], metavar=("DB", "DEG"),
+                   help="tolerance on the predicted band error: gain dB, phase deg (default 0.5 3)")
+    p.add_argument("--accept-tolerance", action="store_true",
+                   help="write the best design even when it misses the tolerance (recorded in the bundle)")
+    p.add_argument("--hf-start", type=POSITIVE, default=None, metavar="HZ",
                    help="where the gain bound starts, Hz (default twice the band's upper edge)")
     p.add_argument("--rhp", choices=("reflect", "zpetc"), default="reflect",
                    help="treatment of right-half-plane zeros (default reflect)")
-    p.add_argument("--target-delay", type=float, default=0.0, metavar="MS",
+    p.add_argument("--target-delay", type=NONNEGATIVE, default=0.0, metavar="MS",
                    help="target delay of the compensated path, ms (default 0)")
     p.add_argument("--discretization", choices=("tustin", "matched", "foh", "zoh"), default="tustin",
                    help="discretization method (default tustin, pre-warped at the band edge)")
@@ -44,91 +57,173 @@ def _arguments(p):
     p.add_argument("--plot", nargs="?", const="", default=None, metavar="PNG",
                    help="write a gain/phase figure (default name: the bundle's with .png)")
     p.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
+    add_feedback_options(p)
 
 
 def _run(args):
-    import numpy as np
+    import sys
 
-    from rths_design.compensation import (
-        DEFAULT_MAX_HF_GAIN_DB, UNITS, as_plant, band_grid, design_convex, design_inverse, discretize, residuals,
-        write_compensator_bundle,
-    )
+    from rths_design.compensation import UNITS, design_compensator, write_compensator_bundle
     from rths_design.errors import InputError
     from rths_design.sysid.plant import DelayedPlant
     from rths_runtime.jsonio import jsonable
 
+    if getattr(args, "feedback", False):
+        return run_feedback(args)
+    band = check_band(args.band, nyquist=0.5 * args.fs)
     fit = DelayedPlant.load(args.fit, args.fit_output)
-    max_hf = DEFAULT_MAX_HF_GAIN_DB if args.max_hf_gain is None else args.max_hf_gain
-    band = tuple(args.band)
-    common = dict(fs=args.fs, max_hf_gain_db=max_hf, hf_start=args.hf_start, target_delay=args.target_delay * 1e-3)
-    if args.method == "inverse":
-        C = design_inverse(fit.tf, fit.delay, band, rhp=args.rhp, **common)
-        reference = None
-    else:
-        C = design_convex(fit.tf, fit.delay, band, inverse_options={"rhp": args.rhp}, **common)
-        reference = C.info.get("reference")
-    D = discretize(C, args.fs, band, method=args.discretization, allow_zoh=args.allow_zoh)
-    plant = as_plant(fit.tf, fit.delay)
-    f = band_grid(band, 200)
-    res_d = residuals(f, D.frf(f) * plant.frequency_response(f), band, args.target_delay * 1e-3)
-    D.info["residuals_discrete"] = res_d.as_dict()
     signal_name = fit.input if args.apply_to == "command" else fit.output
     unit = args.unit or UNITS.get(signal_name)
     if unit is None:
         raise InputError(f"--unit is needed: the unit of channel {signal_name!r} is not known")
+    _check_unit(unit, signal_name, UNITS)
+    import numpy as np
+
+    try:
+        with np.errstate(all="ignore"):  # a degenerate design is refused by _check_design, in our words
+            design = design_compensator(
+                fit.tf, fit.delay, band, args.fs, method=args.method, max_hf_gain_db=args.max_hf_gain,
+                hf_start=args.hf_start, tolerance=tuple(args.tolerance), hf_ceiling_db=args.hf_ceiling,
+                rhp=args.rhp, target_delay=args.target_delay * 1e-3, discretization=args.discretization,
+                allow_zoh=args.allow_zoh, suggest=not args.accept_tolerance,
+                model_error=(float(fit.report.get("max_db") or 0.0), float(fit.report.get("max_deg") or 0.0)))
+            if design.D is not None:
+                _check_design(args.fit, design.D, band)
+    except InputError as exc:
+        if str(exc).startswith(str(args.fit)):
+            raise
+        raise InputError(f"{args.fit}: {exc}") from None
+    except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+        raise InputError(f"{args.fit}: no compensator can be designed from this fit ({exc})") from None
+    design.accepted = bool(args.accept_tolerance) and not design.met
+    D = design.D
     name = args.name or signal_name
+    summary = {"filter": name, "signal": signal_name, "unit": unit, "fs": args.fs, "band_hz": list(band),
+               "method": args.method, "used": design.used, "discretization": args.discretization,
+               "design": design.as_dict()}
+    if D is not None:
+        D.info["tolerance"] = design.tolerance_record()
+        pred = design.predicted
+        summary.update({
+            "n_sections": int(D.sos.shape[0]), "max_hf_gain_db": design.bound_db,
+            "hf_gain_db": D.info.get("hf_gain_db"), "residuals": D.info.get("residuals"),
+            "residuals_discrete": pred.as_dict(), "equivalent_delay_ms": pred.delay_ms,
+            "deviation": D.info.get("deviation") if design.used == "inverse" else None,
+            "reference_inverse": D.info.get("reference_inverse"), "rhp": D.info.get("rhp"),
+            "tolerance": design.tolerance_record(), "loop": design.loop,
+        })
+    png = None
+    if args.plot is not None:
+        png = Path(args.plot) if args.plot else Path(args.output).with_suffix(".png")
+        summary["plot"] = str(png)
+    if D is None:
+        design.accepted = False
+    if not design.met and not design.accepted:
+        if png is not None:
+            write_outputs((png, lambda tmp: _plot(tmp, fit, design)))
+        head, detail = design.failure()
+        if getattr(args, "json", False):
+            emit(args, jsonable(summary, nonfinite=str))
+        print(f"rths compensate: error: {head}", file=sys.stderr)
+        print("\n".join(detail), file=sys.stderr)
+        return 2
     provenance = {"fit": str(Path(args.fit).resolve()), "fit_band_hz": list(fit.band),
                   "fit_input": fit.input, "fit_output": fit.output,
                   "source_record": fit.report.get("source", fit.report.get("record")),
                   "applied_to": args.apply_to}
-    path = write_compensator_bundle(args.output, D, name, (signal_name, unit), provenance=provenance)
-    summary = jsonable({
-        "bundle": str(path), "filter": name, "signal": signal_name, "unit": unit, "fs": args.fs,
-        "band_hz": list(band), "method": args.method, "discretization": args.discretization,
-        "n_sections": int(D.sos.shape[0]), "max_hf_gain_db": max_hf, "hf_gain_db": C.info["hf_gain_db"],
-        "residuals": C.info["residuals"], "residuals_discrete": res_d.as_dict(),
-        "equivalent_delay_ms": res_d.delay_ms, "deviation": D.info["deviation"],
-        "reference_inverse": reference, "rhp": C.info.get("rhp"),
-    }, nonfinite=str)
-    if args.plot is not None:
-        png = Path(args.plot) if args.plot else Path(args.output).with_suffix(".png")
-        _plot(png, plant, C, D, band, reference_design=(design_inverse(fit.tf, fit.delay, band, rhp=args.rhp, **common)
-                                                       if args.method == "convex" and reference else None))
-        summary["plot"] = str(png)
+    write_outputs((args.output, lambda tmp: write_compensator_bundle(tmp, D, name, (signal_name, unit),
+                                                                    provenance=provenance)),
+                  (png, None if png is None else (lambda tmp: _plot(tmp, fit, design))))
+    path = args.output
+    summary["bundle"] = str(path)
+    summary = jsonable(summary, nonfinite=str)
+    pred, (tg, tp) = design.predicted, design.tolerance
+    verdict = "met" if design.met else "NOT met, accepted (--accept-tolerance)"
     lines = [
         f"wrote {path}: filter {name!r} on {signal_name} ({unit}), {D.sos.shape[0]} sections at {args.fs:g} Hz",
-        f"  {args.method} design, band {band[0]:g}-{band[1]:g} Hz: {res_d}",
-        f"  gain above the band {C.info['hf_gain_db']:.2f} dB (bound {max_hf:g} dB); "
-        f"{args.discretization} deviation {D.info['deviation']['gain_db']:.4f} dB, "
-        f"{D.info['deviation']['phase_deg']:.3f} deg",
+        f"  {design.used} design, band {band[0]:g}-{band[1]:g} Hz: {pred}",
+        f"  tolerance {tg:g} dB / {tp:g} deg: {verdict}",
+        f"  gain above {design.hf_start:g} Hz {D.info['hf_gain_db']:.2f} dB (bound {design.bound_db:.3g} dB, "
+        + ("yours)" if design.bound_source == "user" else f"least meeting the tolerance up to {args.hf_ceiling:g} dB)"
+           if design.met else f"best up to {args.hf_ceiling:g} dB)"),
     ]
-    if reference:
-        lines.append(f"  analytic inverse on the same frequencies: worst |error| {reference['worst_error']:.4f} "
-                     f"vs convex {C.info['residuals']['worst_error']:.4f}")
+    if design.used == "inverse":
+        dev = D.info["deviation"]
+        lines.append(f"  {args.discretization} deviation {dev['gain_db']:.4f} dB, {dev['phase_deg']:.3f} deg")
+    else:
+        ref = D.info["reference_inverse"]
+        lines.append(f"  optimised in z over the discretized inverse's poles; the inverse: worst |error| "
+                     f"{ref['worst_error']:.4f} vs convex {pred.worst_error:.4f}")
+    loop = design.loop
+    lines.append(f"  in the loop (fitted plant, {loop['command']}): RMS tracking error inverse "
+                 f"{100 * loop['inverse']:.2f} %" + (f", convex {100 * loop['convex']:.2f} %" if "convex" in loop else ""))
+    lines += [f"  note: {n}" for n in design.notes]
     emit(args, summary, "\n".join(lines))
-    return 0 if np.isfinite(res_d.worst_error) else 1
+    return 0
 
 
-def _plot(png, plant, C, D, band, reference_design=None):
+#: Units a filtered signal may have: SI, as every channel of the project.
+SI_UNITS = ("m", "m/s", "m/s^2", "N", "V", "A", "rad", "rad/s", "1")
+
+#: Largest gain of a compensator over its band (120 dB): beyond it the fit, not the rig, is being inverted.
+MAX_BAND_GAIN = 1e6
+
+
+def _check_unit(unit, signal_name, known):
+    """Refuse ``--unit`` when it is not SI or not the known unit of ``signal_name``."""
+    from rths_runtime.validate import fail
+
+    if unit not in SI_UNITS:
+        fail(f"an SI unit ({', '.join(SI_UNITS)})", unit, source="--unit")
+    if known.get(signal_name, unit) != unit:
+        fail(f"{known[signal_name]}, the unit of {signal_name}", unit, source="--unit")
+
+
+def _check_design(source, D, band):
+    """Refuse a compensator that is not finite or not usable (band gain beyond +/-120 dB)."""
+    import numpy as np
+
+    from rths_design.compensation import band_grid
+    from rths_runtime.validate import fail
+
+    sos = np.asarray(D.sos, float)
+    if not np.all(np.isfinite(sos)):
+        fail("a compensator with finite sections", float(sos[~np.isfinite(sos)][0]), name="design", source=source)
+    gain = np.abs(D.frf(band_grid(band, 200)))
+    hf = D.info.get("hf_gain_db", 0.0)
+    if not np.all(np.isfinite(gain)) or not np.isfinite(hf if hf is not None else 0.0):
+        bad = gain[~np.isfinite(gain)][0] if not np.all(np.isfinite(gain)) else hf
+        fail("a compensator with a finite gain over and above the band", float(bad), name="design", source=source)
+    worst = gain.max() if gain.max() * gain.min() > 1 else gain.min()
+    if not 1 / MAX_BAND_GAIN <= worst <= MAX_BAND_GAIN:
+        fail("a compensator gain within +/-120 dB over the band (a fit of the rig's scale)",
+             f"{20 * np.log10(worst):.4g} dB", name="design", source=source, described=True)
+
+
+def _plot(png, fit, design):
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from rths_design.compensation.plot import plot_compensated
+    from rths_design.compensation import as_plant, plot_compensated, plot_front
 
-    f = np.linspace(band[1] * 1e-3, 3 * band[1], 600)
+    plant = as_plant(fit.tf, fit.delay)
+    band = design.band
+    f = np.linspace(band[1] * 1e-3, min(3 * band[1], 0.45 * design.fs), 600)
     P = plant.frequency_response(f)
     curves = {"uncompensated": P}
-    if reference_design is not None:
-        curves["inverse"] = reference_design.frf(f) * P
-    curves[C.method] = C.frf(f) * P
-    curves[f"{C.method}, discrete"] = D.frf(f) * P
-    fig = plot_compensated(f, curves, band, title=f"compensated path (predicted), {D.method}")
-    fig.savefig(png, dpi=110)
+    if design.D is not None:
+        curves[f"{design.used} (written)"] = design.D.frf(f) * P
+    fig = plt.figure(figsize=(12.5, 5.5))
+    left, right = fig.subfigures(1, 2, width_ratios=[1.4, 1.0])
+    plot_compensated(f, curves, band, title="compensated path (predicted on the fit)", fig=left,
+                     tolerance=design.tolerance)
+    plot_front(design, fig=right)
+    fig.savefig(png, dpi=110, format="png")
     plt.close(fig)
 
 
 register = subcommand("compensate", __doc__, "design a compensator from a fit and export a filter bundle",
-                      _arguments, _run)
+                      _arguments, _run, inputs=[("fit", "")], outputs=[("output", "-o"), ("plot", "--plot")])

@@ -9,16 +9,17 @@ picking with half-power bandwidth is printed beside them as a cross-check.
 
 from __future__ import annotations
 
-from rths_design.cli._common import add_output_options, finish, load_frfs, subcommand
+from rths_design.cli._common import COUNT, HERTZ, add_output_options, check_band, finish, load_frfs, subcommand
+from rths_runtime.validate import integer, option
 
 __all__ = ["register"]
 
 
 def _arguments(p):
     p.add_argument("frfs", nargs="+", metavar="FRF.json", help="FRFs on one input and frequency grid")
-    p.add_argument("--modes", type=int, required=True, metavar="N", help="number of modes in the band")
-    p.add_argument("--extra-poles", type=int, default=0, metavar="K", help="poles beyond 2 N (default 0)")
-    p.add_argument("--band", type=float, nargs=2, default=None, metavar=("LO", "HI"), help="fit band, Hz")
+    p.add_argument("--modes", type=COUNT, required=True, metavar="N", help="number of modes in the band")
+    p.add_argument("--extra-poles", type=option(integer, lo=0), default=0, metavar="K", help="poles beyond 2 N (default 0)")
+    p.add_argument("--band", type=HERTZ, nargs=2, default=None, metavar=("LO", "HI"), help="fit band, Hz")
     p.add_argument("--delay", default="none", choices=["auto", "none"], help="delay term of the fit")
     add_output_options(p, json_help="print the modes as JSON")
 
@@ -28,7 +29,7 @@ def _run(args):
     from rths_design.sysid.modal import ModalFit
 
     frfs = load_frfs(args.frfs)
-    fit = ModalFit(n_modes=args.modes, n_extra_poles=args.extra_poles, band=args.band,
+    fit = ModalFit(n_modes=args.modes, n_extra_poles=args.extra_poles, band=check_band(args.band),
                    delay=None if args.delay == "none" else "auto").fit(frfs)
     rows = fit.report()
     outputs = [o for f in frfs for o in f.outputs]
@@ -46,4 +47,5 @@ def _run(args):
                   "\n".join(lines))
 
 
-register = subcommand("modal", __doc__, "modes from the poles of FRF fits", _arguments, _run)
+register = subcommand("modal", __doc__, "modes from the poles of FRF fits", _arguments, _run,
+                      inputs=[("frfs", "")])

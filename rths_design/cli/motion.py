@@ -1,6 +1,6 @@
 """``rths motion``: a ground motion turned into a table displacement command.
 
-``rths motion PATH [--scale X | --fit-table] [--fs HZ] [-o FILE]`` reads a
+``rths motion PATH [--scale X | --fit-table] [--fs HZ] [--band LO HI] [--pad S] [-o FILE]`` reads a
 ground motion (PEER AT2 or two-column text; ``PATH`` = ``kanai-tajimi`` makes a
 seeded stochastic one), converts it with
 :func:`rths_design.io.motion_to_table_command`, prints its PGA, duration,
@@ -15,7 +15,8 @@ reports (exit 0, feasible or not); with ``-o`` an infeasible scale is an error
 from __future__ import annotations
 
 from rths_design.cli import emit
-from rths_design.cli._common import add_output_options, finish
+from rths_design.cli._common import HERTZ, NUMBER, POSITIVE, add_output_options, check_band, finish
+from rths_runtime.validate import nonnegative, option
 
 __all__ = ["register", "FIT_FRACTION", "SYNTHETIC"]
 
@@ -40,21 +41,27 @@ def register(subparsers):
                                           "scale, and write it as a record (table_cmd, ground_acc).")
     p.add_argument("path", metavar="PATH", help=f"AT2 or two-column (t, a) file, or '{SYNTHETIC}'")
     group = p.add_mutually_exclusive_group()
-    group.add_argument("--scale", type=float, default=1.0, metavar="X", help="amplitude factor (default 1)")
+    group.add_argument("--scale", type=NUMBER, default=1.0, metavar="X", help="amplitude factor (default 1)")
     group.add_argument("--fit-table", action="store_true",
                        help=f"use {100 * FIT_FRACTION:g} %% of the largest scale the table can play")
-    p.add_argument("--fs", type=float, default=1000.0, metavar="HZ", help="loop rate of the command, Hz (default 1000)")
-    p.add_argument("--time-scale", type=float, default=1.0, metavar="X",
+    p.add_argument("--fs", type=POSITIVE, default=1000.0, metavar="HZ", help="loop rate of the command, Hz (default 1000)")
+    p.add_argument("--time-scale", type=POSITIVE, default=1.0, metavar="X",
                    help="time compression: model time = record time / X, accelerations unchanged (default 1)")
-    p.add_argument("--band", type=float, nargs=2, default=(0.1, 20.0), metavar=("LO", "HI"),
+    p.add_argument("--band", type=HERTZ, nargs=2, default=(0.1, 20.0), metavar=("LO", "HI"),
                    help="band-pass corners, Hz of model time (default 0.1 20)")
+    p.add_argument("--pad", type=option(nonnegative, unit="s"), default=None, metavar="S",
+                   help="quiet time before and after the motion, s (default 1.5 / LO: the band-pass's settling)")
     p.add_argument("--units", choices=("m/s^2", "g"), default="m/s^2",
                    help="units of a two-column file's acceleration (default m/s^2)")
     p.add_argument("--seed", type=int, default=None, metavar="N", help=f"seed for '{SYNTHETIC}' (default 0)")
-    p.add_argument("--duration", type=float, default=None, metavar="S",
+    p.add_argument("--duration", type=POSITIVE, default=None, metavar="S",
                    help=f"length of '{SYNTHETIC}', s (default 20)")
     add_output_options(p, ("FILE", "record to write (.csv, .npz or .mat)"), required=False)
     p.set_defaults(func=_run)
+    from rths_runtime.cli import declare_files
+
+    declare_files(p, outputs=[("output", "-o")],
+                  extra=lambda args: ([] if args.path == SYNTHETIC else [("", args.path)], []))
 
 
 def _load(args):
@@ -62,6 +69,10 @@ def _load(args):
     from rths_design.io import kanai_tajimi, load_ground_motion
 
     if args.path == SYNTHETIC:
+        if args.duration is not None:
+            from rths_runtime.validate import sample_count
+
+            sample_count(args.duration, 200.0, "--duration")  # kanai_tajimi's 5 ms step
         return kanai_tajimi(duration=20.0 if args.duration is None else args.duration,
                             seed=0 if args.seed is None else args.seed)
     given = [f"--{name}" for name in ("seed", "duration") if getattr(args, name) is not None]
@@ -75,8 +86,16 @@ def _run(args):
     from rths_design.io import feasibility, motion_to_table_command
     from rths_runtime.rig import G
 
+    from rths_runtime.validate import MAX_SAMPLES, fail
+
+    band = check_band(args.band)
     motion = _load(args)
-    options = {"fs": args.fs, "time_scale": args.time_scale, "band": tuple(args.band)}
+    # the command's length before it is made (motion_to_table_command pads it by a few seconds at most)
+    n = motion.duration / args.time_scale * args.fs
+    if n > MAX_SAMPLES:
+        fail(f"a command of at most {MAX_SAMPLES} samples", f"{n:.3g} samples ({motion.duration:g} s / "
+             f"{args.time_scale:g} at {args.fs:g} Hz)", source="--fs, --time-scale", described=True)
+    options = {"fs": args.fs, "time_scale": args.time_scale, "band": band, "pad": args.pad}
     scale = args.scale
     if args.fit_table:
         unit = feasibility(motion_to_table_command(motion, scale=1.0, **options))

@@ -29,6 +29,7 @@ from __future__ import annotations
 from rths_design.cli import emit
 from rths_runtime.cli import EXIT_TRIPPED, add_run_options, execute, finish
 from rths_runtime.loops.command import START_TOLERANCE, Command
+from rths_runtime.validate import finite, option
 
 __all__ = ["register", "add_arguments", "prepare", "execute", "COMMAND_SOURCES", "EXIT_TRIPPED",
            "START_TOLERANCE"]
@@ -50,6 +51,10 @@ def register(subparsers):
                                           "done; 2: bad input; 3: an interlock tripped (record kept).")
     add_arguments(p)
     p.set_defaults(func=_run)
+    from rths_runtime.cli import RUN_INPUTS, RUN_OUTPUTS, declare_files
+
+    declare_files(p, inputs=(("excitation", "--excitation"), ("motion", "--motion")) + RUN_INPUTS,
+                  outputs=RUN_OUTPUTS)
 
 
 def add_arguments(p):
@@ -63,7 +68,7 @@ def add_arguments(p):
     p.add_argument("--excitation", metavar="FILE", help="record with a table_cmd channel (m) to play")
     p.add_argument("--motion", metavar="FILE", help="with --bundle: ground motion (AT2/two-column) or a record "
                                                    "with a table_cmd channel")
-    p.add_argument("--scale", type=float, default=1.0, metavar="X", help="scale of the motion (default 1)")
+    p.add_argument("--scale", type=option(finite), default=1.0, metavar="X", help="scale of the motion (default 1)")
     add_run_options(p)
 
 
@@ -74,19 +79,25 @@ def _from_excitation(args):
     from rths_design.io import load_record
     from rths_design.limits import TABLE_LIMITS, check_peaks, peaks_of
 
-    from rths_design.limits import CART_LIMITS
+    from rths_design.limits import ACTUATOR_LIMITS, CART_LIMITS
 
-    record = load_record(args.excitation)
+    record = load_record(args.excitation, strict=getattr(args, "strict", False))
     # a record of an earlier run (it has the encoder, table_pos) replays its table command only: its
     # cartN_cmd is what that run's loop commanded (an R2 cart reference, or zeros), not an excitation
     replay = "table_pos" in record.channels
     carts = [] if replay else [c for c in (1, 2) if f"cart{c}_cmd" in record.channels]
     if len(carts) > 1:
         raise InputError(f"{args.excitation}: has both cart1_cmd and cart2_cmd; one cart per run")
-    if "table_cmd" not in record.channels and not carts:
+    actuator = "act_cmd" in record.channels  # a servo-hydraulic actuator's desired displacement: played alone
+    if actuator and ("table_cmd" in record.channels or carts):
+        raise InputError(f"{args.excitation}: has act_cmd and a table or cart command; an actuator command plays "
+                         f"alone")
+    if "table_cmd" not in record.channels and not carts and not actuator:
         record.channel("table_cmd")  # the standard one-line error naming the file and the channels it has
     commands, peaks = {}, {}
-    for name, limits in (("table_cmd", TABLE_LIMITS), *((f"cart{c}_cmd", CART_LIMITS) for c in carts)):
+    played = (("act_cmd", ACTUATOR_LIMITS),) if actuator else (
+        ("table_cmd", TABLE_LIMITS), *((f"cart{c}_cmd", CART_LIMITS) for c in carts))
+    for name, limits in played:
         if name not in record.channels:
             continue
         cmd = record.channel(name)
@@ -104,8 +115,10 @@ def _from_excitation(args):
         commands[name], peaks[name] = np.asarray(cmd, dtype=float).tolist(), report.peaks
     n = max(len(c) for c in commands.values())
     meta = {"excitation": {"path": str(args.excitation), "metadata": record.metadata,
-                           "peaks": peaks if carts else peaks["table_cmd"]}}
+                           "peaks": peaks if carts else peaks[played[0][0]]}}
     plan = Command(record.fs, commands.get("table_cmd", [0.0] * n), meta, source=args.excitation)
+    if actuator:
+        plan.act_cmd = commands["act_cmd"]
     if carts:
         plan.cart, plan.cart_cmd = carts[0], commands[f"cart{carts[0]}_cmd"]
     return plan
@@ -124,20 +137,29 @@ def _from_motion(args):
     if not (math.isfinite(args.scale) and args.scale != 0):
         raise InputError(f"--scale must be a finite non-zero number, got {args.scale!r}")
     bundle = load_test_bundle(args.bundle)
-    cmd = _motion_command(args.motion, bundle.fs) * args.scale
+    cmd = _motion_command(args.motion, bundle.fs, getattr(args, "strict", False)) * args.scale
     meta = {"motion": {"path": str(args.motion), "scale": args.scale}, "bundle": str(args.bundle)}
     return Command(bundle.fs, np.asarray(cmd, dtype=float).tolist(), meta, source=args.motion)
 
 
-def _motion_command(path, fs):
+def _motion_command(path, fs, strict=False):
     """Table displacement command (m, at ``fs``) from a ground-motion file or a record with ``table_cmd``."""
     from rths_design.errors import InputError
     from rths_design.io import load_record
     from rths_design.io.ground_motion import load_ground_motion, motion_to_table_command
 
+    from rths_runtime.log import MAGIC
+
     try:
-        record = load_record(path)
+        record = load_record(path, strict=strict)
     except (InputError, ValueError, OSError, KeyError):
+        try:
+            with open(path, "rb") as handle:
+                native = handle.read(len(MAGIC)) == MAGIC
+        except OSError:
+            native = False
+        if native:  # a run record: its own error, not a ground motion's
+            raise
         record = None
     if record is not None and "table_cmd" in record.channels:
         if abs(record.fs - fs) > 1e-9 * fs:

@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 
 from rths_design.cli import emit
+from rths_runtime.validate import option, positive
 
 __all__ = ["register", "summarize"]
 
@@ -38,9 +39,12 @@ def register(subparsers):
     p.add_argument("--certificate", action="store_true",
                    help="add the Wirtinger LMI certificate (strictly proper loops)")
     p.add_argument("--motion", metavar="PATH", help="ground motion for the cart feasibility (R2)")
-    p.add_argument("--scale", type=float, default=1.0, metavar="X",
+    p.add_argument("--scale", type=option(positive), default=1.0, metavar="X",
                    help="ground-motion scale for --motion (default 1)")
     p.set_defaults(func=_run)
+    from rths_runtime.cli import declare_files
+
+    declare_files(p, inputs=[("loop", ""), ("motion", "--motion")], outputs=[("plot", "--plot")])
 
 
 def _fmt(x, unit="ms", factor=1e3):
@@ -188,7 +192,9 @@ def _run(args):
         raise InputError(f"--scale: must be a finite number > 0, got {args.scale}")
     out = summarize(spec, certificate=args.certificate, motion=motion, scale=args.scale)
     if args.plot:
-        _plot(spec, out, args.plot)
+        from rths_design.cli._common import write_outputs
+
+        write_outputs((args.plot, lambda tmp: _plot(spec, out, tmp)))
         out["plot"] = args.plot
     emit(args, out, _text(out))
     return 0

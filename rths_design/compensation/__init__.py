@@ -25,7 +25,12 @@ from rths_design.compensation.inverse import (
     minimum_phase_inverse,
 )
 from rths_design.compensation.plant import as_plant, check_band
-from rths_design.compensation.plot import plot_compensated
+from rths_design.compensation.convex_loop import design_convex_loop
+from rths_design.compensation.gate import (
+    DEFAULT_HF_CEILING_DB, DEFAULT_TOLERANCE, CompensatorDesign, DesignPoint, design_compensator,
+)
+from rths_design.compensation.plot import plot_compensated, plot_front
+from rths_design.compensation.tracking import blwn_command, loop_error, simulate_series, tracking_error
 from rths_design.compensation.verify import (
     Compensator, Residuals, band_grid, hf_gain, measured_compensated_frf, residuals,
 )
@@ -39,5 +44,7 @@ __all__ = [
     "Compensator", "Residuals", "residuals", "band_grid", "hf_gain", "measured_compensated_frf",
     "PoleZeroEditor", "auto_place",
     "filter_entry", "compensator_bundle", "write_compensator_bundle", "UNITS",
-    "plot_compensated",
+    "plot_compensated", "plot_front",
+    "design_compensator", "CompensatorDesign", "DesignPoint", "DEFAULT_TOLERANCE", "DEFAULT_HF_CEILING_DB",
+    "design_convex_loop", "blwn_command", "simulate_series", "tracking_error", "loop_error",
 ]

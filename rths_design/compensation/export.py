@@ -22,6 +22,7 @@ __all__ = ["UNITS", "filter_entry", "compensator_bundle", "write_compensator_bun
 UNITS = {
     "table_cmd": "m", "table_pos": "m", "cart1_cmd": "m", "cart1_pos": "m", "cart2_cmd": "m", "cart2_pos": "m",
     "table_acc": "m/s^2", "floor1_acc": "m/s^2", "floor2_acc": "m/s^2",
+    "act_cmd": "m", "act_pos": "m", "act_desired": "m", "act_error": "m", "act_force": "N",
 }
 
 

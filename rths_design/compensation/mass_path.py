@@ -38,15 +38,22 @@ __all__ = [
     "sensor_model",
     "mass_path_compensator",
     "drift_filter",
+    "drift_polynomials",
+    "DRIFT_ORDER",
+    "DRIFT_ZEROS",
     "path_hf_gain",
 ]
 
-#: Hz; corner ``w / 2 pi`` of the cart's drift filter ``D(s) = s^2 (s^2 + 4 w s + 6 w^2) / (s + w)^4``.
-#: 0.1 Hz rather than 0.2 Hz: the in-band error ``4 (w / omega)^3`` is 8 times smaller and mode 1's added
-#: damping nearly vanishes (twin NRMSE 6-13 % instead of ~20 %), but a bias ``b`` in the cart's relative
-#: acceleration offsets it by ``6 b / w^2``, 4 times more: the rig must average the accelerometer bias
-#: for about 2 s at start (``rths_runtime.loops.R2_SETTLE``), see docs/rths-loops.md.
-DEFAULT_WASHOUT_HZ = 0.1
+#: Hz; corner ``w / 2 pi`` of the cart's drift filter (:func:`drift_filter`).  With the seventh-order,
+#: three-zero form the in-band error at 1.32 Hz is 0.15 % and the accelerometer's white noise makes 7.7 mm
+#: rms of cart wander per 0.1 m/s^2 rms per sample of relative acceleration, against 15.3 mm for the former
+#: fourth-order form at 0.1 Hz, and a bias no lasting offset; see docs/rths-loops.md.
+DEFAULT_WASHOUT_HZ = 0.2
+#: Poles of the drift filter (all at ``-w``): 7 (6 gives half the in-band accuracy's worth: Kobe on the twin
+#: 11.0 / 9.5 % NRMSE against 5.1 / 3.2 %, docs/rths-loops.md).
+DRIFT_ORDER = 7
+#: Zeros of the drift filter at ``s = 0``: 3, so a constant bias leaves no cart offset.
+DRIFT_ZEROS = 3
 #: Hz; natural frequency of the weak cart position loop that removes drift.
 DEFAULT_DRIFT_HZ = 0.3
 #: Largest accepted high-frequency loop gain of the Realization 2 mass path.
@@ -203,13 +210,48 @@ def mass_path_compensator(sensor_delay, actuator_delay, fs, max_path_gain, *, se
 
 
 
-def drift_filter(washout_hz, fs):
+def drift_polynomials(washout_hz, order=DRIFT_ORDER, zeros=DRIFT_ZEROS):
+    """Continuous numerator and denominator of the cart's drift filter ``D(s)`` (descending powers of ``s``).
+
+    ``D(s) = 1 - L(s) / (s + w)^N`` with ``w = 2 pi washout_hz``, ``N =
+    order`` and ``L`` the ``zeros`` lowest-order terms of ``(s + w)^N``:
+    the numerator is ``(s + w)^N`` without them, so ``D`` has ``zeros``
+    zeros at ``s = 0`` and ``D - 1 ~ -C(N, k - 1) (w / s)^(N - k + 1)``
+    inside the band (``k = zeros``).
+
+    Parameters
+    ----------
+    washout_hz : float
+        Corner ``w / 2 pi`` (the poles' frequency), Hz.
+    order : int
+        ``N``, the number of poles at ``-w``.
+    zeros : int
+        ``k`` (2 <= k < N): with 3 the position ``D / s^2`` has a zero at
+        ``s = 0``, so a constant input leaves no offset.
+
+    Returns
+    -------
+    num, den : list of float
+    """
+    if not (isinstance(order, int) and isinstance(zeros, int) and 2 <= zeros < order):
+        raise InputError(f"drift filter: need integers 2 <= zeros < order, got {zeros!r}, {order!r}")
+    w = 2 * math.pi * washout_hz
+    den = [math.comb(order, j) * w ** j for j in range(order + 1)]  # s^order first
+    num = den[:order + 1 - zeros] + [0.0] * zeros
+    return [float(v) for v in num], [float(v) for v in den]
+
+
+def drift_filter(washout_hz, fs, order=DRIFT_ORDER, zeros=DRIFT_ZEROS):
     """The cart's drift filter as a discrete state-space block (relative acceleration in).
 
-    ``D(s) = s^2 (s^2 + 4 w s + 6 w^2) / (s + w)^4`` with ``w = 2 pi
-    washout_hz``: ``D - 1 = -(4 w^3 s + w^4) / (s + w)^4``, so inside the band
-    it differs from 1 only at third order in ``w / omega`` (no added damping),
-    and a constant input offsets the position by ``6 / w^2`` times it.
+    ``D(s)`` of :func:`drift_polynomials`; the default (``N = 7``, ``k =
+    3``): ``D - 1 = -(21 w^5 s^2 + 7 w^6 s + w^7) / (s + w)^7``, about ``21 j
+    (w / omega)^5`` inside the band (0.15 % at 1.32 Hz with 0.2 Hz), and the
+    position ``x = D / s^2 = s (s^4 + 7 w s^3 + 21 w^2 s^2 + 35 w^3 s + 35
+    w^4) / (s + w)^7`` has a zero at ``s = 0``: a constant input (the
+    accelerometer bias left after the settle) only gives a transient of at
+    most ``5.5 / w^2`` times it, which decays, and the low-frequency noise is not integrated
+    into a wander (docs/rths-loops.md measures the choice).
     Outputs: ``x = D / s^2`` (m per m/s^2), ``v = D / s``, ``a = D``;
     discretized exactly for a held input (zero-order hold).
 
@@ -219,36 +261,49 @@ def drift_filter(washout_hz, fs):
         Corner ``w / 2 pi``, Hz.
     fs : float
         Loop rate, Hz.
+    order, zeros : int
+        See :func:`drift_polynomials`.
 
     Returns
     -------
     dict
-        ``{"A", "B", "outputs": {"x", "v", "a"}}`` for the bundle's ``cart.drift``.
+        ``{"A", "B", "outputs": {"x", "v", "a"}, "num", "den"}`` for the
+        bundle's ``cart.drift`` (``num``, ``den``: the continuous ``D(s)``).
     """
     if not 0 < washout_hz < fs / 2:
         raise InputError(f"washout_hz must be in (0, fs/2), got {washout_hz!r}")
-    w = 2 * math.pi * washout_hz
-    num = [1.0, 4 * w, 6 * w * w]
-    den = np.poly([-w] * 4)
-    # controllable canonical form of x = num/den a; v = s x, a = s^2 x
-    A = np.zeros((4, 4))
-    A[:3, 1:] = np.eye(3)
-    A[3, :] = -den[1:][::-1]
-    B = np.zeros((4, 1))
-    B[3, 0] = 1.0
-    cx = np.array([num[2], num[1], num[0], 0.0])
-    cv = np.array([0.0, num[2], num[1], num[0]])
-    # s^2 x = s * (cv . z): shift once more, using z4' = -den z + a
-    ca = np.array([0.0, 0.0, num[2], num[1]]) + num[0] * A[3, :]
-    da = num[0] * 1.0
+    num, den = drift_polynomials(washout_hz, order, zeros)
+    n = order
+    # controllable canonical form of y = a / den (z = y, y', ...); x = (num / s^2) y, v = s x, a = s^2 x
+    A = np.zeros((n, n))
+    A[:n - 1, 1:] = np.eye(n - 1)
+    A[n - 1, :] = -np.asarray(den[1:][::-1]) / den[0]
+    B = np.zeros((n, 1))
+    B[n - 1, 0] = 1.0 / den[0]
+    asc = num[::-1]  # ascending powers; the two lowest are 0 (zeros >= 2)
+
+    def row(shift):
+        """Output ``s^shift * (num / s^2) y`` as ``C z + D u``."""
+        c = np.zeros(n)
+        d = 0.0
+        for j, coef in enumerate(asc[2:]):
+            p = j + shift
+            if p < n:
+                c[p] += coef
+            else:  # p == n: y^(n) = A[n-1] z + B u
+                c += coef * A[n - 1, :]
+                d += coef * B[n - 1, 0]
+        return c, d
+
     Ad, Bd = discretize_model(A, B, fs, "zoh")
     dt = 1.0 / fs
     out = {}
-    for name, c, d in (("x", cx, 0.0), ("v", cv, 0.0), ("a", ca, da)):
+    for name, shift in (("x", 0), ("v", 1), ("a", 2)):
+        c, d = row(shift)
         cp, dp = prediction_row(A, B, c, [d], -0.5 * dt)  # held input: evaluate at the interval's middle
         out[name] = {"C": [float(v) for v in cp], "D": [float(v) for v in dp], "horizon": -0.5 * dt}
     return {"A": Ad.tolist(), "B": Bd.tolist(), "outputs": out, "washout_hz": float(washout_hz),
-            "form": "s^2 (s^2 + 4 w s + 6 w^2) / (s + w)^4"}
+            "num": num, "den": den, "form": f"1 - L(s) / (s + w)^{order}, {zeros} zeros at 0"}
 
 
 def path_hf_gain(sos, fs, f_lo, sensor=None):

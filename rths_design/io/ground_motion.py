@@ -63,6 +63,7 @@ from pathlib import Path
 
 import numpy as np
 from rths_runtime.rig import G
+from rths_runtime.validate import sample_count
 
 from rths_design.errors import InputError
 from rths_design.limits import TABLE_LIMITS, check_peaks, command_derivatives, peaks_of
@@ -229,6 +230,9 @@ def _read_two_column(path, lines, units):
     if data.shape[0] < 2:
         raise GroundMotionError(f"{path}: need at least 2 samples, found {data.shape[0]}")
     t, a = data[:, 0], data[:, 1]
+    if not np.all(np.isfinite(data)):
+        k = int(np.argmax(~np.all(np.isfinite(data), axis=1)))
+        raise GroundMotionError(f"{path}: sample {k + 1}: expected finite t and a, found {data[k].tolist()}")
     steps = np.diff(t)
     dt = (t[-1] - t[0]) / (t.size - 1)
     if not dt > 0:
@@ -517,7 +521,7 @@ def kanai_tajimi(duration=20.0, dt=0.005, omega_g=5.0 * math.pi, zeta_g=0.6, s0=
     dt = _positive("dt", dt)
     omega_g = _positive("omega_g", omega_g)
     zeta_g = _positive("zeta_g", zeta_g)
-    n = int(round(duration / dt))
+    n = sample_count(duration, 1.0 / dt, "duration")  # refused before anything is allocated
     if n < 4:
         raise GroundMotionError(f"duration: {duration} s at dt {dt} s gives fewer than 4 samples")
     if s0 is None:

@@ -9,8 +9,14 @@ A :class:`Record` holds channels sampled together at one rate.  Readers:
 * ``.npz``, our own (one array per channel, ``fs`` and ``t``, a JSON ``__meta__``);
 * ``.mat`` (MATLAB v5 via :func:`scipy.io.loadmat`): QuaRC "To File" matrices,
   plain variables, a struct of them, or Simulink's "Structure With Time"
-  (``time`` and ``signals(i).values``, named by ``signals(i).label``).
-  MATLAB v7.3 (HDF5) is unsupported.
+  (``time`` and ``signals(i).values``, named by ``signals(i).label``), in
+  :mod:`rths_design.io.mat_format`.  MATLAB v7.3 (HDF5) is unsupported.
+
+A damaged native record keeps its longest intact run of samples and says
+what it lost (``Record.damage``, ``Record.partial``, ``metadata["damage"]``
+and a :class:`rths_runtime.log.RecordDamageWarning`); ``strict=True``
+refuses it.  What a damaged ``.npz``, CSV or ``.mat`` file makes the parsers
+below raise becomes a :class:`RecordError` naming the file.
 
 Writers (:func:`save_record`): CSV, ``.npz`` and ``.mat``.
 
@@ -41,6 +47,9 @@ import csv
 import json
 import math
 import re
+import struct
+import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -62,6 +71,11 @@ class RecordError(InputError):
     """A record file cannot be read or a record is inconsistent."""
 
 
+#: What a damaged .npz, .csv or .mat file makes the parsers under the readers raise.
+_DAMAGED = (ValueError, TypeError, KeyError, IndexError, AttributeError, EOFError, OSError, UnicodeError,
+            zipfile.BadZipFile, zlib.error, struct.error, OverflowError)
+
+
 @dataclass
 class Record:
     """Channels sampled together at a uniform rate.
@@ -80,6 +94,12 @@ class Record:
         Events during the record (e.g. interlock trips), as the runtime logs them.
     t0 : float, optional
         Time of the first sample, s (default 0).
+    damage : list of dict, optional
+        What a damaged native record lost (:attr:`rths_runtime.log.Record.damage`:
+        ``offset``, ``bytes``, ``first_sample``, ``t``, ``samples``, ``seconds``,
+        ``exact``, ``tail``); empty for an intact file.  The channels then hold
+        the longest run of intact samples and ``metadata["damage"]`` says which
+        (``kept``: first and last-plus-one sample index, ``read_fraction``, ``text``).
     """
 
     fs: float
@@ -88,6 +108,7 @@ class Record:
     metadata: dict = field(default_factory=dict)
     events: list = field(default_factory=list)
     t0: float = 0.0
+    damage: list = field(default_factory=list)
 
     def __post_init__(self):
         fs = float(self.fs)
@@ -111,6 +132,12 @@ class Record:
         self.metadata = dict(self.metadata or {})
         self.events = list(self.events or [])
         self.t0 = float(self.t0)
+        self.damage = list(self.damage or [])
+
+    @property
+    def partial(self):
+        """True when the file this record was read from was damaged (see ``damage``)."""
+        return bool(self.damage)
 
     @property
     def n(self):
@@ -171,13 +198,14 @@ class Record:
             When a name is not a channel of this record.
         """
         chans = {name: self.channel(name) for name in names}
-        return Record(self.fs, chans, {n: self.units[n] for n in names}, self.metadata, self.events, self.t0)
+        return Record(self.fs, chans, {n: self.units[n] for n in names}, self.metadata, self.events, self.t0,
+                      self.damage)
 
 
 # ----------------------------------------------------------------- loading ---
 
 
-def load_record(path, channels=None, mapping=None):
+def load_record(path, channels=None, mapping=None, strict=False):
     """Read a record from a file, choosing the reader by extension.
 
     Parameters
@@ -189,6 +217,10 @@ def load_record(path, channels=None, mapping=None):
     mapping : dict, optional
         ``.mat`` only: variable name -> channel name (plain vectors) or list of
         channel names (rows 2.. of a QuaRC "To File" matrix, whose row 1 is time).
+    strict : bool
+        Refuse a damaged native record instead of keeping its longest intact
+        run of samples (``Record.damage`` and ``metadata["damage"]`` say what
+        was lost; a :class:`rths_runtime.log.RecordDamageWarning` states it).
 
     Returns
     -------
@@ -207,11 +239,18 @@ def load_record(path, channels=None, mapping=None):
     if path.stat().st_size == 0:
         raise RecordError(f"{path}: empty file")
     suffix = path.suffix.lower()
-    readers = {".csv": _read_csv, ".npz": _read_npz, ".mat": lambda p: _read_mat(p, mapping)}
+    readers = {".csv": _read_csv, ".npz": _read_npz, ".mat": lambda p: _mat().read_mat(p, mapping)}
     if _is_native(path):
-        record = _read_native(path)
+        record = _read_native(path, strict)
     elif suffix in readers:
-        record = readers[suffix](path)
+        try:
+            record = readers[suffix](path)
+        except RecordError:
+            raise
+        except _DAMAGED as exc:  # what a damaged file makes the format's own parser raise
+            first = str(exc).splitlines()[0] if str(exc) else ""
+            raise RecordError(f"{path}: not a readable {suffix} record ({type(exc).__name__}"
+                              f"{': ' + first[:120] if first else ''})") from None
     else:
         raise RecordError(f"{path}: unknown record extension '{path.suffix}' "
                           f"(known: .csv, .npz, .mat, or a native rths record with any extension)")
@@ -239,11 +278,27 @@ def _is_native(path):
         return handle.read(len(MAGIC)) == MAGIC
 
 
-def _read_native(path):
+def _intact_runs(samples, damage):
+    """``(start, stop)`` sample ranges a damaged record holds intact (outside its NaN-filled gaps)."""
+    runs, k = [], 0
+    for d in damage:
+        if d["tail"] or not d["samples"]:
+            continue
+        if d["first_sample"] > k:
+            runs.append((k, d["first_sample"]))
+        k = d["first_sample"] + d["samples"]
+    if samples > k:
+        runs.append((k, samples))
+    return runs
+
+
+def _read_native(path, strict=False):
+    import warnings
+
     from rths_runtime import log
 
     try:
-        raw = log.read_record(str(path))
+        raw = log.read_record(str(path), strict=strict)
     except (ValueError, OSError, KeyError) as exc:
         message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise RecordError(message if str(path) in message else f"{path}: {message}") from exc
@@ -251,12 +306,24 @@ def _read_native(path):
             for name, values in raw.channels.items()}
     # The runtime logs its run time as a channel 't'; in a Record time is t0 + k / fs.
     t = data.pop("t", None)
-    t0 = float(t[0]) if t is not None and t.size else 0.0
+    kept = (0, raw.samples)
+    if raw.damage:
+        runs = _intact_runs(raw.samples, raw.damage) or [(0, 0)]
+        kept = max(runs, key=lambda r: r[1] - r[0])  # the first of the longest
+        data = {name: values[kept[0]:kept[1]] for name, values in data.items()}
+    t0 = float(t[kept[0]]) if t is not None and kept[1] > kept[0] else kept[0] / raw.fs
     meta = dict(raw.metadata or {})
     # How the run ended is part of what the record says: keep it visible.
     meta.update(summary=raw.summary, closed=raw.closed, truncated=raw.truncated,
                 start_time=raw.header.get("start_time"))
-    return _build(path, raw.fs, data, raw.units, meta, list(raw.events), t0)
+    if raw.damage:
+        text = (f"{raw.damage_text()}; kept samples {kept[0]} to {kept[1]} "
+                f"({100 * (kept[1] - kept[0]) / max(1, raw.written_samples):.1f} %, the longest intact run)")
+        meta["damage"] = {"spans": raw.damage, "kept": list(kept), "read_fraction": raw.read_fraction, "text": text}
+        warnings.warn(text, log.RecordDamageWarning, stacklevel=3)
+    record = _build(path, raw.fs, data, raw.units, meta, list(raw.events), t0)
+    record.damage = list(raw.damage)
+    return record
 
 
 def _build(path, fs, channels, units, metadata, events=(), t0=0.0):
@@ -395,10 +462,11 @@ _NPZ_RESERVED = ("fs", "t", "__meta__")
 
 def _read_npz(path):
     try:
-        with np.load(path, allow_pickle=False) as data:
+        with open(path, "rb") as handle, np.load(handle, allow_pickle=False) as data:  # closed even if np.load fails
             arrays = {key: data[key] for key in data.files}
-    except (ValueError, OSError) as exc:
-        raise RecordError(f"{path}: not a readable .npz file ({exc})") from None
+    except _DAMAGED as exc:
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise RecordError(f"{path}: not a readable .npz file ({first[:120]})") from None
     meta = {}
     if "__meta__" in arrays:
         try:
@@ -432,141 +500,6 @@ def _write_npz(record, path):
     np.savez(path, **arrays)
 
 
-# --------------------------------------------------------------------- MAT ---
-
-_MAT_RESERVED = ("fs", "units", "metadata_json", "events_json")
-
-
-def _read_mat(path, mapping=None):
-    import scipy.io
-
-    mapping = dict(mapping or {})
-    try:
-        data = scipy.io.loadmat(str(path), squeeze_me=False, struct_as_record=False, mat_dtype=True)
-    except NotImplementedError:
-        raise RecordError(f"{path}: MATLAB v7.3 (HDF5) files are unsupported; save with save(..., '-v7')") from None
-    except (ValueError, TypeError, OSError) as exc:
-        raise RecordError(f"{path}: not a readable MATLAB v5 file ({str(exc).splitlines()[0]})") from None
-    variables = {k: v for k, v in data.items() if not k.startswith("__")}
-    if not variables:
-        raise RecordError(f"{path}: no variables")
-    try:
-        meta, units, events = _mat_meta(variables)
-    except ValueError:
-        raise RecordError(f"{path}: metadata_json/events_json is not valid JSON") from None
-    declared = float(np.ravel(variables["fs"])[0]) if "fs" in variables else None
-    variables = {k: v for k, v in variables.items() if k not in _MAT_RESERVED}
-    structs = {k: v for k, v in variables.items() if _is_struct(v)}
-    if len(structs) == 1 and len(variables) == 1:
-        name, struct = next(iter(structs.items()))
-        variables = {f: getattr(struct[0, 0], f) for f in struct[0, 0]._fieldnames}
-    time_name = next((k for k in variables if k.lower() in TIME_NAMES), None)
-    channels, times = {}, []
-    for name, value in variables.items():
-        if _is_signals(value):
-            channels.update(_simulink_signals(name, value, mapping))
-            continue
-        if name == time_name or _is_struct(value) or not np.issubdtype(np.asarray(value).dtype, np.number):
-            continue
-        arr = np.asarray(value, dtype=float)
-        if arr.ndim == 2 and min(arr.shape) >= 2:
-            matrix = arr if arr.shape[0] <= arr.shape[1] else arr.T  # QuaRC: one row per signal
-            times.append((name, matrix[0]))
-            labels = mapping.get(name) or [f"{name}_{i}" for i in range(1, matrix.shape[0])]
-            if isinstance(labels, str) or len(labels) != matrix.shape[0] - 1:
-                raise RecordError(
-                    f"{path}: mapping for '{name}' needs {matrix.shape[0] - 1} channel names, got {labels!r}"
-                )
-            channels.update({label: matrix[i + 1] for i, label in enumerate(labels)})
-        else:
-            channels[mapping.get(name, name)] = arr.ravel()
-    if time_name is not None:
-        times.insert(0, (time_name, np.asarray(variables[time_name], dtype=float).ravel()))
-    if not channels:
-        raise RecordError(f"{path}: no numeric signals found")
-    lengths = {k: v.size for k, v in channels.items()}
-    if len(set(lengths.values())) > 1:
-        desc = ", ".join(f"{k}={v}" for k, v in lengths.items())
-        raise RecordError(f"{path}: signals have unequal lengths ({desc})")
-    if times:
-        ref_name, ref = times[0]
-        for other_name, other in times[1:]:
-            if other.size != ref.size or not np.allclose(other, ref, rtol=0, atol=TIME_TOLERANCE / 10 * (ref[1] - ref[0])):
-                raise RecordError(f"{path}: time of '{other_name}' differs from '{ref_name}'")
-        if ref.size != next(iter(lengths.values())):
-            raise RecordError(f"{path}: unequal lengths: time '{ref_name}' has {ref.size} samples, "
-                              f"signals {next(iter(lengths.values()))}")
-        fs, t0 = _fs_from_time(path, ref, declared)
-    elif declared is not None:
-        fs, t0 = declared, 0.0
-    else:
-        raise RecordError(f"{path}: no time: need a 't'/'time' vector, a 'fs' scalar, or a QuaRC matrix with time in row 1")
-    return _build(path, fs, channels, units, meta, events, t0)
-
-
-def _is_struct(value):
-    return isinstance(value, np.ndarray) and value.dtype == object and value.size == 1 and hasattr(
-        value.flat[0], "_fieldnames")
-
-
-def _entries(value):
-    """The structs of a struct array, or of a cell array of 1x1 structs."""
-    return [v.flat[0] if isinstance(v, np.ndarray) and v.size == 1 else v for v in value.flat]
-
-
-def _is_signals(value):
-    """A Simulink "Structure With Time" ``signals`` field: struct (array) with ``values``."""
-    return (isinstance(value, np.ndarray) and value.dtype == object and value.size >= 1
-            and all(hasattr(v, "_fieldnames") and "values" in v._fieldnames for v in _entries(value)))
-
-
-def _simulink_signals(name, value, mapping):
-    """Channels of ``signals(i).values`` (N x k); named by ``label``, else ``<name>_<i>``."""
-    out = {}
-    labels = mapping.get(name)
-    columns = []
-    for entry in _entries(value):
-        values = np.asarray(entry.values, dtype=float)
-        values = values.reshape(values.shape[0], -1) if values.ndim > 1 else values.reshape(-1, 1)
-        label = str(np.ravel(entry.label)[0]) if "label" in entry._fieldnames and np.size(entry.label) else ""
-        for j in range(values.shape[1]):
-            columns.append((label if label and values.shape[1] == 1 else "", values[:, j]))
-    if labels is not None and (isinstance(labels, str) or len(labels) != len(columns)):
-        raise RecordError(f"mapping for '{name}' needs {len(columns)} channel names, got {labels!r}")
-    for i, (label, column) in enumerate(columns):
-        out[labels[i] if labels else (label or f"{name}_{i + 1}")] = column
-    return out
-
-
-def _mat_meta(variables):
-    meta, units, events = {}, {}, []
-    if "metadata_json" in variables:
-        meta = json.loads(str(np.ravel(variables["metadata_json"])[0]))
-    if "events_json" in variables:
-        events = json.loads(str(np.ravel(variables["events_json"])[0]))
-    if "units" in variables and _is_struct(variables["units"]):
-        struct = variables["units"].flat[0]
-        units = {f: str(np.ravel(getattr(struct, f))[0]) if np.size(getattr(struct, f)) else ""
-                 for f in struct._fieldnames}
-    return meta, units, events
-
-
-def _write_mat(record, path):
-    import scipy.io
-
-    bad = [n for n in record.channels if n in _MAT_RESERVED or n.lower() in TIME_NAMES
-           or not re.fullmatch(r"[A-Za-z]\w{0,62}", n)]
-    if bad:
-        raise RecordError(f"{path}: channel name '{bad[0]}' is not usable as a MATLAB variable")
-    out = {name: values.reshape(-1, 1) for name, values in record.channels.items()}
-    out["t"] = record.t.reshape(-1, 1)
-    out["fs"] = np.float64(record.fs)
-    out["units"] = {n: u for n, u in record.units.items()}
-    out["metadata_json"] = dumps(_without_source(record.metadata), default=str)
-    out["events_json"] = dumps(record.events, default=str)
-    scipy.io.savemat(str(path), out, format="5", oned_as="column")
-
-
 # ------------------------------------------------------------------- saving ---
 
 
@@ -585,17 +518,23 @@ def save_record(record, path):
     Returns
     -------
     Path
-        The path written.
+        The path written (atomically: a temporary file in its folder, then renamed).
     """
     path = Path(path)
-    writers = {".csv": _write_csv, ".npz": _write_npz, ".mat": _write_mat}
+    writers = {".csv": _write_csv, ".npz": _write_npz, ".mat": lambda r, p: _mat().write_mat(r, p)}
     writer = writers.get(path.suffix.lower())
     if writer is None:
         raise RecordError(f"{path}: unknown record extension '{path.suffix}' for writing "
                           f"(known: {', '.join(writers)})")
     if path.suffix.lower() == ".npz" and path.suffix != ".npz":
         raise RecordError(f"{path}: write .npz records with a lower-case extension (numpy appends '.npz')")
-    writer(record, path)
+    from rths_runtime.atomic import atomic_path
+
+    try:
+        with atomic_path(path) as tmp:  # a reader never sees half a record; an error leaves none
+            writer(record, Path(tmp))
+    except RecordError as exc:
+        raise RecordError(str(exc).replace(str(tmp), str(path))) from None
     return path
 
 
@@ -603,3 +542,9 @@ def _without_source(metadata):
     # "source" names the file a record was read from; a written file is its own source.
     return {k: v for k, v in metadata.items() if k != "source"}
 
+
+
+def _mat():
+    from rths_design.io import mat_format  # imports this module: loaded on first use
+
+    return mat_format

@@ -15,7 +15,7 @@ from rths_design.stability.spectrum import (DelaySystem, rightmost_roots,
                                             spectral_abscissa)
 from rths_design.stability.twodelay import (TwoDelayMap, crossing_curves,
                                             plot_two_delay_map, two_delay_map)
-from rths_design.stability.structure import Stories, reference_frf, twin_structure
+from rths_design.stability.structure import Stories, reference_frf
 from rths_design.stability.parts import DELAY_NAMES, cart_servo_tracking, continuous_equivalent
 from rths_design.stability.loops import RTHSLoop, realization1, realization2
 from rths_design.stability.driveloop import CartPlant, DriveLoop
@@ -32,6 +32,6 @@ __all__ = ["CROSSING_DTYPE", "Crossing", "DelayMargin", "crossing_frequencies",
            "TwoDelayMap", "crossing_curves", "plot_two_delay_map", "two_delay_map",
            "DELAY_NAMES", "RTHSLoop", "Stories", "cart_servo_tracking",
            "continuous_equivalent", "realization1", "realization2", "reference_frf",
-           "twin_structure", "CartPlant", "DriveLoop", "CartDemand", "cart_demand",
+           "CartPlant", "DriveLoop", "CartDemand", "cart_demand",
            "R2_PARAMETERS", "Realization2Headroom", "WorstCase", "worst_case", "Certificate",
            "certified_delay", "lmi_feasible", "LOOP_SCHEMA", "LoopSpec", "load_loop"]

@@ -32,6 +32,10 @@ __all__ = ["CartPlant", "DriveLoop"]
 class CartPlant:
     """The rig's floor-1 mechanics and sensing for the faithful R2 model (SI units).
 
+    Every field is the rig's: the masses weighed, the story and the drive
+    identified (the twin's own values, for comparisons only, are
+    :func:`rths_design.workflows.twin_truth.twin_cart_plant`).
+
     Attributes
     ----------
     floor_mass : float
@@ -51,6 +55,13 @@ class CartPlant:
     velocity_filter_hz : float
         Corner of the rig's first-order low-pass on the encoder-difference
         velocity (Hz).
+    cart_sensor_hz, cart_sensor_zeta : float or None
+        The cart accelerometer's low-pass (Hz, -), read by the bundle's force
+        loop (``cart.force_loop``); None: the floor accelerometer's values.
+    sensor_gain : float
+        The floor-1 accelerometer's sensitivity relative to its nominal one
+        (the runtime divides its reading by the bundle's
+        ``parameters.sensor_gain``).
     """
 
     floor_mass: float
@@ -62,23 +73,9 @@ class CartPlant:
     sensor_hz: float = math.inf
     sensor_zeta: float = 0.7
     velocity_filter_hz: float = 200.0
-
-    @classmethod
-    def twin(cls, params=None):
-        """The twin ``bottom`` configuration's values (nominal :class:`TwinParams` by default).
-
-        Parameters
-        ----------
-        params : rths_runtime.twin.params.TwinParams, optional
-            Twin parameters.
-        """
-        from rths_runtime import rig
-        from rths_runtime.twin.params import TwinParams
-
-        p = TwinParams() if params is None else params
-        return cls(p.plate_mass + p.added_mass, p.cart_mass, p.k1, p.c1, p.cart_force_per_volt,
-                   p.cart_viscous + p.cart_force_per_volt * p.cart_emf_per_speed,
-                   p.accel_bandwidth[1], p.accel_zeta[1], rig.VELOCITY_FILTER_HZ)
+    cart_sensor_hz: float | None = None
+    cart_sensor_zeta: float | None = None
+    sensor_gain: float = 1.0
 
 
 def _bundle_document(bundle):
@@ -194,7 +191,9 @@ class DriveLoop:
 def _drive_loop(bundle, plant, output_delay, pade_order):
     """Assemble :class:`DriveLoop` from the bundle's runtime parts and the rig's mechanics."""
     doc = _bundle_document(bundle)
-    plant = plant if plant is not None else CartPlant.twin()
+    if not isinstance(plant, CartPlant):
+        raise InputError("plant: cart_mode='drive' needs the rig's floor 1 and cart drive as a CartPlant (weighed "
+                         "masses, identified story and drive), got " + type(plant).__name__)
     fs = float(doc["fs"])
     dt = 1.0 / fs
     par, cart, num = doc["parameters"], doc["cart"], doc["numerical"]
@@ -219,20 +218,33 @@ def _drive_loop(bundle, plant, output_delay, pade_order):
         s = ct.ss(sys)
         return ct.ss(s.A, s.B, s.C, s.D, inputs=inputs, outputs=outputs, name=name)
 
+    loop = cart.get("force_loop")
+    lag = float(loop.get("position_lag", 0.0)) * fs if loop else 0.0
+    n_lag = min(int(lag), 1)
+    w_lag = np.zeros(3)
+    w_lag[n_lag] += 1.0 - (lag - n_lag)
+    w_lag[n_lag + 1] += lag - n_lag
+    # the PD's reference: the plan x delayed by the force loop's position_lag (linear interpolation, as the runtime)
+    pd_ref = continuous_equivalent(ct.tf(w_lag.tolist(), [1.0, 0.0, 0.0], dt), "cart.force_loop.position_lag")
+    inv_gain = 1.0 / float(par.get("sensor_gain", 1.0))  # the runtime's division by the identified sensitivity
     blocks = [
-        named(kn, "Kn", ["y"], ["a1n"]),
-        named(km, "Km", ["y"], ["a1m"]),
+        named(pd_ref, "pdref", ["xplan"], ["xref"]),
+        named(ct.ss([], [], [], [[inv_gain]]), "gain", ["y"], ["yg"]),
+        named(kn, "Kn", ["yg"], ["a1n"]),
+        named(km, "Km", ["yg"], ["a1m"]),
         named(model, "top", ["a1n"], ["Vs"]),
-        named(drift, "drift", ["a_rel"], ["xref", "vref", "aw"]),
+        named(drift, "drift", ["a_rel"], ["xplan", "vref", "aw"]),
         named(diff, "refdiff", ["xref"], ["xref_d"]),
         named(vfilt, "velfilt", ["q"], ["qv"]),
         # a_rel = (V_s + dm a1m) / m_AMD ; F = m_AMD (a1m + a_w)
         named(ct.ss([], [], [], [[1 / m_amd, dm / m_amd]]), "book", ["Vs", "a1m"], ["a_rel"]),
-        # u = kp (x_ref - q) + kd (ref_vel - vel) + (F + beta^ v_ref) / alpha^  (Coulomb FF cancels the
+        # u = kp (x_ref - q) + kd (ref_vel - vel) + (F + F_corr + beta^ v_ref) / alpha^  (Coulomb FF cancels the
         # friction exactly in this linear model; its mismatch is a bounded disturbance, not a loop gain)
-        named(ct.ss([], [], [], [[kp, -kp, kd, -kd, m_amd / alpha_hat, m_amd / alpha_hat, beta_hat / alpha_hat]]),
-              "volts", ["xref", "q", "xref_d", "qv", "a1m", "aw", "vref"], ["u"]),
+        named(ct.ss([], [], [], [[kp, -kp, kd, -kd, m_amd / alpha_hat, m_amd / alpha_hat, beta_hat / alpha_hat,
+                                  1 / alpha_hat]]),
+              "volts", ["xref", "q", "xref_d", "qv", "a1m", "aw", "vref", "fcorr"], ["u"]),
     ]
+    blocks += _force_loop_blocks(loop, plant, m_amd, alpha_hat, kp, kd, dt, named)
     if output_delay > 0:
         blocks.append(named(_allpass_delay(float(output_delay), int(pade_order)), "latch", ["u"], ["V"]))
     else:
@@ -240,16 +252,55 @@ def _drive_loop(bundle, plant, output_delay, pade_order):
     blocks.append(_floor_and_cart(plant))
     if math.isfinite(plant.sensor_hz):
         w = 2 * math.pi * plant.sensor_hz
-        blocks.append(named(ct.tf([w * w], [1.0, 2 * plant.sensor_zeta * w, w * w]), "sensor", ["a1"], ["a1s"]))
+        g = float(plant.sensor_gain)
+        blocks.append(named(ct.tf([g * w * w], [1.0, 2 * plant.sensor_zeta * w, w * w]), "sensor", ["a1"], ["a1s"]))
     else:
-        blocks.append(named(ct.ss([], [], [], [[1.0]]), "sensor", ["a1"], ["a1s"]))
-    closed = ct.interconnect(blocks, inputs=["y", "ag"], outputs=["a1s", "a1", "q", "u"])
+        blocks.append(named(ct.ss([], [], [], [[float(plant.sensor_gain)]]), "sensor", ["a1"], ["a1s"]))
+    closed = ct.interconnect(blocks, inputs=["y", "ag"], outputs=["a1s", "a1", "q", "u"], check_unused=False)
     g = ct.interconnect(blocks, inputs=["y"], outputs=["a1s"], check_unused=False)  # ag stays at 0
     # y = e^{-s tau} a1s closes a positive loop: 1 - G e^{-s tau} = 0, i.e. L = -G
     L = ct.ss(g.A, g.B, -g.C, -g.D)
     for label in "ABCD":
         check_finite(f"loop.{label}", getattr(L, label))
     return DriveLoop(L, closed, {"actuator": float(output_delay)}, plant)
+
+
+def _force_loop_blocks(loop, plant, m_amd, alpha_hat, kp, kd, dt, named):
+    """The runtime's cart force loop as blocks: ``F_corr = C(z) (z^-1 H_d(z) F_cmd - m_AMD a_c,meas)``.
+
+    ``F_cmd = m_AMD (a1m + a_w) + alpha^ (kp (x_ref - q) + kd (ref_vel - vel))``
+    (the feed-forward force and the rig's PD in newtons); the cart's
+    accelerometer (``CartPlant.cart_sensor_hz``) reads the cart's absolute
+    acceleration ``a_c``.  Without a loop in the bundle, ``F_corr = 0``.
+    """
+    if loop is None:
+        return [named(ct.ss([], [], [], [[0.0]]), "fcorr0", ["a1m"], ["fcorr"])]
+    from scipy import signal
+
+    def discrete(sos, extra_delay):
+        num, den = signal.sos2tf(np.asarray(sos, float))
+        if extra_delay:
+            den = np.concatenate([den, [0.0]])  # z^-1: the previous sample's command
+        return ct.tf(num, den, dt)
+
+    ref = continuous_equivalent(discrete(loop["reference"], True), "cart.force_loop.reference")
+    ctrl = continuous_equivalent(discrete(loop["controller"], False), "cart.force_loop.controller")
+    hz = plant.sensor_hz if plant.cart_sensor_hz is None else plant.cart_sensor_hz
+    zeta = plant.sensor_zeta if plant.cart_sensor_zeta is None else plant.cart_sensor_zeta
+    if math.isfinite(hz):
+        w = 2 * math.pi * hz
+        sensor = ct.tf([w * w], [1.0, 2 * zeta * w, w * w])
+    else:
+        sensor = ct.ss([], [], [], [[1.0]])
+    a = alpha_hat
+    return [
+        named(ct.ss([], [], [], [[m_amd, m_amd, a * kp, -a * kp, a * kd, -a * kd]]), "fcmd",
+              ["a1m", "aw", "xref", "q", "xref_d", "qv"], ["fcmd"]),
+        named(ref, "fref", ["fcmd"], ["fexp"]),
+        named(sensor, "cart_sensor", ["ac"], ["acs"]),
+        named(ct.ss([], [], [], [[1.0, -m_amd]]), "ferr", ["fexp", "acs"], ["ferr"]),
+        named(ctrl, "fctrl", ["ferr"], ["fcorr"]),
+    ]
 
 
 def _allpass_delay(tau, n):
@@ -277,7 +328,8 @@ def _floor_and_cart(plant):
     Coordinates ``x1`` (floor relative to the ground) and ``q`` (cart relative
     to the floor); mass matrix ``[[p + m_c, m_c], [m_c, m_c]]``, the motor force
     ``alpha V - beta q'`` acts on ``q`` (+ on the cart, - on the floor).
-    Outputs the floor's absolute acceleration ``a1`` and ``q``.
+    Outputs the floor's absolute acceleration ``a1``, ``q`` and the cart's
+    absolute acceleration ``ac = a1 + q''``.
     """
     p, mc = plant.floor_mass, plant.cart_mass
     M = np.array([[p + mc, mc], [mc, mc]])
@@ -288,6 +340,7 @@ def _floor_and_cart(plant):
     A = np.block([[np.zeros((2, 2)), np.eye(2)], [-Mi @ K, -Mi @ C]])
     B = np.vstack([np.zeros((2, 2)), Mi @ F])
     acc = np.hstack([-Mi @ K, -Mi @ C])
-    Cout = np.vstack([acc[0], [0.0, 1.0, 0.0, 0.0]])
-    Dout = np.vstack([(Mi @ F)[0] + np.array([0.0, 1.0]), [0.0, 0.0]])
-    return ct.ss(A, B, Cout, Dout, inputs=["V", "ag"], outputs=["a1", "q"], name="floor")
+    Cout = np.vstack([acc[0], [0.0, 1.0, 0.0, 0.0], acc[0] + acc[1]])
+    d_a1 = (Mi @ F)[0] + np.array([0.0, 1.0])
+    Dout = np.vstack([d_a1, [0.0, 0.0], d_a1 + (Mi @ F)[1]])
+    return ct.ss(A, B, Cout, Dout, inputs=["V", "ag"], outputs=["a1", "q", "ac"], name="floor")

@@ -6,11 +6,11 @@ LOOP.json's folder)::
     {
       "schema": "rths.loop/1",
       "realization": 2,                      # 1, 2, or "open_loop"
-      "structure": "twin" | "building.json" | {"masses": [...], "stiffness": [...],
-                                               "damping": [...]},
+      "structure": "building.json" | {"masses": [...], "stiffness": [...],
+                                      "damping": [...]},   # identified; required
       "top": {...},                          # R2 only: numerical top stories
-      "rig_floor_mass": 2.503,               # R2: floor 1 on the rig incl. cart, kg
-      "cart_mass": 0.65,                     # R2: m_AMD, kg
+      "rig_floor_mass": 2.503,               # R2 (required): floor 1 on the rig incl. cart, kg, weighed
+      "cart_mass": 0.65,                     # R2 (required): m_AMD, kg, weighed
       "mass_correction": "dm",               # R2: "dm", "paper", "none" or kg
       "cart_mode": "force",                  # R2: "force" (runtime) or "position"
       "actuator": PART, "sensor": PART, "compensator": PART,
@@ -90,25 +90,30 @@ def _read_json(path: Path):
         text = path.read_text()
     except OSError as exc:
         raise InputError(f"{path}: cannot read ({exc.strerror})") from exc
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not valid JSON (binary or not UTF-8 text)") from None
     try:
         return json.loads(text)
     except json.JSONDecodeError as exc:
         raise InputError(f"{path}: not valid JSON ({exc.msg}, line {exc.lineno})") from exc
 
 
-def _number(source, where, value):
+def _number(source, where, value, lo=None, lo_open=False):
+    # JSON true is not a number (not a delay of 1 s); text is not either
+    from rths_runtime.validate import ValidationError, finite
+
     try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise InputError(f"{source}: {where} must be a number, got {value!r}") from None
-    if not np.isfinite(v):
-        raise InputError(f"{source}: {where} must be finite, got {value!r}")
-    return v
+        return finite(value, where, lo=lo, lo_open=lo_open, source=source)
+    except ValidationError as exc:
+        raise InputError(str(exc)) from None
 
 
 def _structure(source, base: Path, value, where):
-    if value is None or value == "twin":
+    if value is None:
         return None
+    if value == "twin":
+        raise InputError(f"{source}: {where} 'twin' is not a design input (the twin is a rehearsal of the rig): "
+                         "give the identified building file (rths building) or its masses, stiffness, damping")
     if isinstance(value, str):
         from rths_design.sysid.building import ShearBuilding
         b = ShearBuilding.from_json(base / value)
@@ -122,7 +127,7 @@ def _structure(source, base: Path, value, where):
                              f"(missing {exc})") from None
         except InputError as exc:
             raise InputError(f"{source}: {where}: {exc}") from None
-    raise InputError(f"{source}: {where} must be 'twin', a file name or an object")
+    raise InputError(f"{source}: {where} must be a building file name or an object")
 
 
 def _part(source, base: Path, value, where):
@@ -134,6 +139,9 @@ def _part(source, base: Path, value, where):
     if not isinstance(value, dict):
         raise InputError(f"{source}: {where} must be a number or an object")
     if "num" in value:
+        if not isinstance(value["num"], list) or not isinstance(value.get("den", [1.0]), list) or not value["num"]:
+            raise InputError(f"{source}: {where}.num/den: expected lists of numbers, found "
+                             f"{type(value['num']).__name__}/{type(value.get('den', [])).__name__}")
         num = [_number(source, f"{where}.num", v) for v in value["num"]]
         den = [_number(source, f"{where}.den", v) for v in value.get("den", [1.0])]
         if not any(den):
@@ -141,7 +149,7 @@ def _part(source, base: Path, value, where):
         if len(num) > len(den):
             raise InputError(f"{source}: {where} is improper (numerator degree > denominator)")
         dt = value.get("dt")
-        return (ct.tf(num, den, _number(source, f"{where}.dt", dt)) if dt else
+        return (ct.tf(num, den, _number(source, f"{where}.dt", dt, lo=0.0, lo_open=True)) if dt else
                 ct.tf(num, den)), 0.0
     if "fit" in value:
         from rths_design.sysid.plant import DelayedPlant
@@ -203,11 +211,9 @@ def load_loop(path) -> LoopSpec:
         if name not in DELAY_NAMES:
             raise InputError(f"{source}: unknown delay name {name!r} (known: "
                              f"{', '.join(DELAY_NAMES)})")
-        delays[name] = _number(source, f"delays.{name}", value)
-        if delays[name] < 0:
-            raise InputError(f"{source}: delays.{name} must be >= 0 s")
+        delays[name] = _number(source, f"delays.{name}", value, lo=0.0)
     tau_max = doc.get("tau_max")
-    tau_max = None if tau_max is None else _number(source, "tau_max", tau_max)
+    tau_max = None if tau_max is None else _number(source, "tau_max", tau_max, lo=0.0, lo_open=True)
     unc = doc.get("uncertainty") or {}
     if not isinstance(unc, dict):
         raise InputError(f"{source}: uncertainty must be an object")
@@ -219,7 +225,7 @@ def load_loop(path) -> LoopSpec:
         if not isinstance(L, (ct.TransferFunction, ct.StateSpace)):
             L = ct.tf([L], [1.0])
         return LoopSpec(None, ct.ss(L), delays, unc, tau_max, source)
-    if realization not in (1, 2):
+    if isinstance(realization, bool) or realization not in (1, 2):  # JSON true is not Realization 1
         raise InputError(f"{source}: realization must be 1, 2 or 'open_loop', got {realization!r}")
     structure = _structure(source, base, doc.get("structure"), "structure")
     act, act_delay = _part(source, base, doc.get("actuator"), "actuator")
@@ -235,7 +241,7 @@ def load_loop(path) -> LoopSpec:
             loop = realization1(structure, **build)
         else:
             top = _structure(source, base, doc.get("top"), "top")
-            build = {k: _number(source, k, doc[k]) for k in ("rig_floor_mass", "cart_mass")
+            build = {k: _number(source, k, doc[k], lo=0.0, lo_open=True) for k in ("rig_floor_mass", "cart_mass")
                      if doc.get(k) is not None}
             mcomp, _ = _part(source, base, doc.get("mass_compensator"), "mass_compensator")
             build.update(cart=act, sensor=sen, compensator=comp, mass_compensator=mcomp,

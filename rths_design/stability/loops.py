@@ -43,7 +43,7 @@ from rths_design.stability.margin import DelayMargin, delay_margin
 from rths_design.stability.parts import (_arrays, _delays, _eval_matrix, _parallel, _part, _row,
                                          _series, _static)
 from rths_design.stability.spectrum import rightmost_roots
-from rths_design.stability.structure import Stories, _as_stories, _shear_transfer, twin_structure
+from rths_design.stability.structure import Stories, _as_stories, _shear_transfer
 
 __all__ = ["RTHSLoop", "realization1", "realization2"]
 
@@ -194,15 +194,15 @@ class RTHSLoop:
         return sorted(out)
 
 
-def realization1(structure=None, *, table=None, sensor=None, compensator=None,
+def realization1(structure, *, table=None, sensor=None, compensator=None,
                  delays=None) -> RTHSLoop:
     """Realization 1: numerical bottom story, physical top story on the table.
 
     Parameters
     ----------
-    structure : Stories, optional
+    structure : Stories or ShearBuilding
         Reference building (two or more stories; stories above the first are
-        the physical part).  Default: :func:`twin_structure`.
+        the physical part), identified.
     table : float or control.LTI, optional
         Table position tracking (commanded -> achieved displacement), default 1.
     sensor : float or control.LTI, optional
@@ -216,7 +216,9 @@ def realization1(structure=None, *, table=None, sensor=None, compensator=None,
     -------
     RTHSLoop
     """
-    ref = _as_stories(structure if structure is not None else twin_structure()[0])
+    if structure is None:
+        raise InputError("structure: Realization 1 needs the reference building (identified, rths building)")
+    ref = _as_stories(structure)
     if len(ref.masses) < 2:
         raise InputError("structure: Realization 1 needs at least two stories")
     top = Stories(ref.masses[1:], ref.stiffness[1:], ref.damping[1:])
@@ -238,14 +240,15 @@ def realization2(structure=None, *, rig_floor_mass=None, cart_mass=None, cart=No
 
     Parameters
     ----------
-    structure : Stories, optional
-        Reference building (default :func:`twin_structure`); floor 1's mass is
-        the reference ``m1`` (locked cart and upper base included).
-    rig_floor_mass : float, optional
-        Floor-1 mass on the rig including the moving cart, ``M_r`` (kg).
-        Default: twin's plate + cart.
-    cart_mass : float, optional
-        ``m_AMD`` (kg), default the twin's cart with two weights.
+    structure : Stories or ShearBuilding
+        Reference building, identified (required except in "drive" mode);
+        floor 1's mass is the reference ``m1`` (locked cart and upper base
+        included).
+    rig_floor_mass : float
+        Floor-1 mass on the rig including the moving cart, ``M_r`` (kg),
+        weighed (required except in "drive" mode).
+    cart_mass : float
+        ``m_AMD`` (kg), weighed (required except in "drive" mode).
     cart : float or control.LTI, optional
         Transfer-system dynamics, default 1: in "force" mode commanded ->
         applied cart drive force, in "position" mode commanded -> achieved
@@ -281,9 +284,9 @@ def realization2(structure=None, *, rig_floor_mass=None, cart_mass=None, cart=No
         (its document or the runtime's loaded ``TestBundle``) whose parts the
         runtime runs (compensators, numerical model with its
         prediction row, drift filter, feed-forward constants, PD gains).
-    plant : CartPlant, optional
-        "drive" mode: the rig's floor, cart drive and sensing (default
-        :meth:`CartPlant.twin`).
+    plant : CartPlant
+        "drive" mode (required there): the rig's floor, cart drive and
+        sensing (weighed masses, identified story and drive).
     output_delay : float, optional
         "drive" mode: output latch plus zero-order hold (s), default ``1.5 /
         fs``, ``pade_order`` first-order Pade sections inside the loop.
@@ -313,13 +316,16 @@ def realization2(structure=None, *, rig_floor_mass=None, cart_mass=None, cart=No
         if od < 0:
             raise InputError(f"output_delay: must be >= 0 s, got {od}")
         return _drive_loop(doc, plant, od, pade_order)
-    ref_default, budget = twin_structure()
-    ref = _as_stories(structure if structure is not None else ref_default)
-    m_amd = float(budget["cart"] if cart_mass is None else check_finite("cart_mass", cart_mass))
-    Mr = float(budget["plate"] + budget["cart"] if rig_floor_mass is None
-               else check_finite("rig_floor_mass", rig_floor_mass))
     if cart_mode not in ("force", "position"):
         raise InputError(f"cart_mode: unknown {cart_mode!r}; use force, position or drive")
+    for name, value, what in (("structure", structure, "the reference building (identified, rths building)"),
+                              ("rig_floor_mass", rig_floor_mass, "floor 1 on the rig with the cart, kg (weighed)"),
+                              ("cart_mass", cart_mass, "the moving cart m_AMD, kg (weighed)")):
+        if value is None:
+            raise InputError(f"{name}: Realization 2 needs {what}")
+    ref = _as_stories(structure)
+    m_amd = float(check_finite("cart_mass", cart_mass))
+    Mr = float(check_finite("rig_floor_mass", rig_floor_mass))
     m_floor = Mr - m_amd if cart_mode == "force" else Mr
     if m_amd <= 0 or m_floor <= 0:
         raise InputError(f"cart_mass and rig_floor_mass must be > 0 kg with rig_floor_mass > "

@@ -7,7 +7,6 @@ is ``V_s = sum_i m_i a_i`` (paper eq. 6.1).
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -15,7 +14,7 @@ import numpy as np
 from rths_design.errors import InputError
 from rths_design.stability._lti import check_finite
 
-__all__ = ["Stories", "twin_structure", "reference_frf"]
+__all__ = ["Stories", "reference_frf"]
 
 
 @dataclass(frozen=True)
@@ -59,30 +58,6 @@ def _as_stories(obj, name="structure") -> Stories:
     except AttributeError as exc:
         raise InputError(f"{name}: expected Stories or an object with masses, stiffness, "
                          f"damping; got {type(obj).__name__}") from exc
-
-
-@functools.lru_cache(maxsize=1)
-def twin_structure():
-    """Nominal two-story structure of the twin and the rig's floor-1 mass budget.
-
-    Returns
-    -------
-    stories : Stories
-        Reference (fully physical) two-story building, from
-        :class:`rths_runtime.twin.params.TwinParams` (``m1 = plate + cart +
-        base``, ``m2 = plate + cart``).
-    masses : dict
-        ``plate`` floor plate, ``cart`` AMD-2 cart (``m_AMD``), ``base``
-        upper unit's base plate (the ``dm`` missing in Realization 2), kg.
-    """
-    from rths_runtime.twin.params import TwinParams
-
-    p = TwinParams()
-    m1 = p.plate_mass + p.cart_mass + p.base_mass
-    m2 = p.plate_mass + p.cart_mass
-    stories = Stories((m1, m2), (p.k1, p.k2), (p.c1, p.c2))
-    # cached: the twin derives its damping iteratively; callers must not mutate
-    return stories, {"plate": p.plate_mass, "cart": p.cart_mass, "base": p.base_mass}
 
 
 def _shear_transfer(top: Stories) -> tuple:

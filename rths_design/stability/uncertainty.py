@@ -1,7 +1,8 @@
 """Worst-case delay margin under parametric uncertainty.
 
 Parameters are given as ranges ``{name: (lo, hi)}``.  The worst case of an
-objective (by default the delay *headroom* of a Realization 2 loop: exact
+objective (for instance the delay *headroom* of a Realization 2 loop,
+:class:`Realization2Headroom`: exact
 margin minus the delays present, in s) is searched in three stages, because
 Monte Carlo alone is optimistic (it rarely lands on corners where margins are
 smallest):
@@ -32,10 +33,9 @@ from rths_design.errors import InputError
 from rths_design.stability._lti import check_finite
 from rths_design.stability.margin import delay_margin_tf
 
-__all__ = ["WorstCase", "worst_case", "Realization2Headroom", "realization2_headroom",
-           "R2_PARAMETERS", "bench_study"]
+__all__ = ["WorstCase", "worst_case", "Realization2Headroom", "R2_PARAMETERS", "bench_study"]
 
-#: Names understood by :func:`realization2_headroom`, with units.
+#: Names understood by :class:`Realization2Headroom`, with units.
 R2_PARAMETERS = {
     "k1": "N/m, bottom story stiffness", "c1": "N s/m, bottom story damping",
     "m2": "kg, numerical top mass", "k2": "N/m, numerical top stiffness",
@@ -81,11 +81,12 @@ class Realization2Headroom:
 
     Parameters
     ----------
-    structure : Stories, optional
-        Nominal reference building (default the twin's).
+    structure : Stories or ShearBuilding
+        Nominal reference building (identified).
     **base
-        Nominal keyword arguments of :func:`rths_design.stability.realization2`
-        (``rig_floor_mass``, ``cart_mass``, ``cart``, ``sensor``,
+        Nominal keyword arguments of :func:`rths_design.stability.realization2`:
+        ``rig_floor_mass`` and ``cart_mass`` (kg, weighed; required unless
+        every call's parameters give them), ``cart``, ``sensor``,
         ``compensator``, ``mass_compensator``, ``delays``, ``mass_correction``,
         ``cart_mode``, ``top``).
 
@@ -98,7 +99,9 @@ class Realization2Headroom:
     margin minus the delays present; ``-inf`` for a neutral loop.
     """
 
-    def __init__(self, structure=None, **base):
+    def __init__(self, structure, **base):
+        if structure is None:
+            raise InputError("structure: the Realization 2 headroom needs the reference building (identified)")
         self.structure = structure
         self.base = base
 
@@ -106,13 +109,13 @@ class Realization2Headroom:
         import control as ct
 
         from rths_design.stability.loops import realization2
-        from rths_design.stability.structure import Stories, twin_structure
+        from rths_design.stability.structure import Stories
 
         unknown = set(params) - set(R2_PARAMETERS)
         if unknown:
             raise InputError(f"params: unknown parameter(s) {sorted(unknown)}; known: "
                              f"{', '.join(R2_PARAMETERS)}")
-        st = self.structure if self.structure is not None else twin_structure()[0]
+        st = self.structure
         m = list(st.masses); k = list(st.stiffness); c = list(st.damping)
         k[0] = params.get("k1", k[0]); c[0] = params.get("c1", c[0])
         if len(m) > 1:
@@ -126,6 +129,9 @@ class Realization2Headroom:
         for name in ("rig_floor_mass", "cart_mass"):
             if name in params:
                 kw[name] = params[name]
+            if kw.get(name) is None:
+                raise InputError(f"{name}: the Realization 2 headroom needs it (kg, weighed): give it to "
+                                 "Realization2Headroom or as an uncertain parameter")
         if "cart_hz" in params:
             kw["cart"] = _first_order(params["cart_hz"], ct)
         if "sensor_hz" in params:
@@ -143,10 +149,6 @@ class Realization2Headroom:
         if res.neutral:
             return -math.inf
         return res.tau - present
-
-
-#: The nominal twin loop with ideal cart and sensor and no delay.
-realization2_headroom = Realization2Headroom()
 
 
 def _poly_part(x):
@@ -171,8 +173,6 @@ def _r2_polynomials(m, k, c, kw):
     ``Q = (m2 N2 + beta) G K H`` with ``m2 N2 = m2 (c2 s + k2) / (m2 s^2 + c2 s + k2)``
     and ``P = M_r s^2 + c1 s + k1``.  None when a part is not a polynomial ratio.
     """
-    from rths_design.stability.structure import twin_structure
-
     km = kw.get("mass_compensator", None)
     parts = [_poly_part(kw.get(name)) for name in ("cart", "compensator", "sensor")]
     mass_parts = [parts[0], parts[1] if km is None else _poly_part(km), parts[2]]
@@ -181,10 +181,7 @@ def _r2_polynomials(m, k, c, kw):
     mode = kw.get("cart_mode", "force")
     if mode not in ("force", "position"):
         return None
-    budget = twin_structure()[1]
-    Mr = kw.get("rig_floor_mass")
-    Mr = budget["plate"] + budget["cart"] if Mr is None else float(Mr)
-    m_amd = budget["cart"] if kw.get("cart_mass") is None else float(kw["cart_mass"])
+    Mr, m_amd = float(kw["rig_floor_mass"]), float(kw["cart_mass"])
     mc = kw.get("mass_correction", "dm")
     if isinstance(mc, str):
         table = {"dm": m[0] - Mr, "paper": -m_amd, "none": 0.0}
@@ -241,7 +238,7 @@ def _check_ranges(ranges):
     return names, np.array(lo), np.array(hi)
 
 
-def worst_case(ranges: dict, objective=realization2_headroom, *, grid: int = 3,
+def worst_case(ranges: dict, objective, *, grid: int = 3,
                samples: int = 0, starts: int = 2, local: bool = True, executor=None,
                client=None, chunk: int = 250, seed: int = 0) -> WorstCase:
     """Worst case of ``objective`` over a box of parameters.
@@ -251,7 +248,8 @@ def worst_case(ranges: dict, objective=realization2_headroom, *, grid: int = 3,
     ranges : dict
         ``{name: (lo, hi)}`` in the parameter's unit.
     objective : callable
-        ``objective(params: dict) -> float``; picklable.
+        ``objective(params: dict) -> float``; picklable (e.g. a
+        :class:`Realization2Headroom`).
     grid : int
         Grid points per axis (>= 2; 2 repeats the vertices).
     samples : int
@@ -335,7 +333,7 @@ def _run(objective, names, points, executor, client, chunk):
     return np.asarray(out, float)
 
 
-def bench_study(n_per_axis: int = 10):
+def bench_study(objective, n_per_axis: int = 10):
     """Benchmark: worst case over four parameters, ``n_per_axis^4`` grid points.
 
     Prints the target (10^4 points under 10 s on 2 cores), the time measured,
@@ -345,6 +343,9 @@ def bench_study(n_per_axis: int = 10):
 
     Parameters
     ----------
+    objective : Realization2Headroom
+        The loop studied (the benchmark uses the nominal twin's,
+        :func:`rths_design.workflows.twin_truth.twin_realization2_headroom`).
     n_per_axis : int
         Grid points per parameter axis (>= 2) over ``k1`` (N/m),
         ``rig_floor_mass`` (kg), ``cart_hz`` (Hz) and ``sensor`` (delay, s);
@@ -354,19 +355,18 @@ def bench_study(n_per_axis: int = 10):
     Returns
     -------
     WorstCase
-        The study's result (:func:`worst_case` of
-        :func:`realization2_headroom`, headroom in s).
+        The study's result (:func:`worst_case` of ``objective``, headroom in s).
     """
     import time
 
     ranges = {"k1": (400.0, 520.0), "rig_floor_mass": (2.3, 2.7), "cart_hz": (60.0, 200.0),
               "sensor": (0.0, 0.002)}
     t0 = time.perf_counter()
-    serial = [realization2_headroom(dict(zip(ranges, row)))
+    serial = [objective(dict(zip(ranges, row)))
               for row in itertools.product(*[np.linspace(a, b, 4) for a, b in ranges.values()])]
     t_serial = (time.perf_counter() - t0) / len(serial)
     t0 = time.perf_counter()
-    res = worst_case(ranges, grid=n_per_axis, samples=0, local=True, starts=1)
+    res = worst_case(ranges, objective, grid=n_per_axis, samples=0, local=True, starts=1)
     elapsed = time.perf_counter() - t0
     n = res.evaluations
     print("worst-case study, four uncertain parameters, process pool (2 workers)")

@@ -55,9 +55,19 @@ def read_json(text_or_path, kind):
     else:
         source, text = kind, str(text_or_path)
     try:
-        return json.loads(text), source
+        return json.loads(text, parse_constant=_no_constant), source
+    except _NonStandard as exc:
+        raise InputError(f"{source}: expected strict JSON (numbers finite), found {exc}") from None
     except json.JSONDecodeError as exc:
         raise InputError(f"{source}: not valid JSON ({exc.msg} at line {exc.lineno})") from exc
+
+
+class _NonStandard(ValueError):
+    pass
+
+
+def _no_constant(name):
+    raise _NonStandard(name)
 
 
 class JsonDocument:
@@ -118,6 +128,10 @@ class JsonDocument:
             raise InputError(f"{source}: not an rths {cls.KIND} (expected schema '{cls.SCHEMA}')")
         try:
             return cls._from_fields(d)
+        except InputError as exc:  # a checked field: the message already says which, what and found
+            message = str(exc)
+            prefix = f"{cls.KIND} "
+            raise InputError(f"{source}: {message.removeprefix(prefix)}") from exc
         except (KeyError, TypeError, ValueError) as exc:  # an InputError of the constructor too
             what = f"missing {exc}" if isinstance(exc, KeyError) else str(exc)
             raise InputError(f"{source}: malformed {cls.KIND} ({what})") from exc

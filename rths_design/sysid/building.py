@@ -334,6 +334,14 @@ class ShearBuildingFit:
         dashpots by weighted nonlinear least squares on the complex FRFs.
     modal_options : dict, optional
         Options for :class:`rths_design.sysid.modal.ModalFit`.
+    sensor_gains : bool
+        Also fit one gain per output: the floor accelerometer's sensitivity
+        relative to the input's (``H_measured = g_i H_model``).  A floor
+        accelerometer 1 % off its nominal sensitivity biases the building by
+        tenths of a percent and, fed back in a hybrid loop, moves its modes by
+        as much: with 1-2 % damping a 10-20 % response error.  The gains are
+        identifiable because the poles and the first floor's anti-resonance fix
+        the model (one mass known) and the residues' size then fixes the gains.
 
     Attributes
     ----------
@@ -343,6 +351,9 @@ class ShearBuildingFit:
     report_ : dict
         ``rms_db``/``rms_deg`` of model vs data per output, the model's
         modes, the identified modes.
+    gains_ : numpy.ndarray
+        Per output, the fitted sensor gain relative to the input's (ones
+        without ``sensor_gains``).
     """
 
     n_stories: int
@@ -352,6 +363,7 @@ class ShearBuildingFit:
     band: tuple | None = None
     refine: bool = True
     modal_options: dict | None = None
+    sensor_gains: bool = False
 
     def fit(self, frfs):
         """Fit from one FRF with n outputs or a list of FRFs (outputs in floor order).
@@ -394,10 +406,13 @@ class ShearBuildingFit:
             ab = np.linalg.lstsq(a_r, zeta, rcond=None)[0]
             zeta = a_r @ ab
         model = ShearBuilding.from_modal_damping(m, k, np.clip(zeta, 1e-5, 0.99))
+        gains = np.ones(n)
         if self.refine:
-            model = _refine(model, frf, free, self.damping, modal_delay=modal.fit_.result_.delay)
+            model, gains = _refine(model, frf, free, self.damping, modal_delay=modal.fit_.result_.delay,
+                                   sensor_gains=bool(self.sensor_gains))
         self.model_ = model
-        self.report_ = _building_report(model, frf, self.modes_)
+        self.gains_ = gains
+        self.report_ = _building_report(model, frf, self.modes_, gains)
         return self
 
     def _mass_stiffness(self, w, shapes):
@@ -443,7 +458,7 @@ class ShearBuildingFit:
         return m, k, free
 
 
-def _refine(model, frf, free_mass, damping_mode, modal_delay=0.0):
+def _refine(model, frf, free_mass, damping_mode, modal_delay=0.0, sensor_gains=False):
     """Weighted complex least squares of the building response on the FRFs."""
     w = frf.omega
     h = frf.response * np.exp(2j * np.pi * frf.freq * modal_delay)
@@ -454,27 +469,30 @@ def _refine(model, frf, free_mass, damping_mode, modal_delay=0.0):
     n = model.n_stories
     m_fixed = model.masses.copy()
 
+    n_free = int(np.count_nonzero(free_mass))
+
     def unpack(x):
         k = np.exp(x[:n])
         c = np.exp(x[n:2 * n])
         m = m_fixed.copy()
-        m[free_mass] = np.exp(x[2 * n:])
-        return m, k, c
+        m[free_mass] = np.exp(x[2 * n:2 * n + n_free])
+        g = np.exp(x[2 * n + n_free:]) if sensor_gains else np.ones(h.shape[0])
+        return m, k, c, g
 
     def resid(x):
-        m, k, c = unpack(x)
-        r = wt * (_building_response(m, k, c, w) - h)
+        m, k, c, g = unpack(x)
+        r = wt * (g[:, None] * _building_response(m, k, c, w) - h)
         return np.concatenate([r.real.ravel(), r.imag.ravel()])
 
     x0 = np.concatenate([np.log(model.stiffness), np.log(np.maximum(model.damping, 1e-9)),
-                         np.log(model.masses[free_mass])])
-    sol = optimize.least_squares(resid, x0, x_scale=1.0, xtol=1e-10, ftol=1e-10, max_nfev=200)
-    m, k, c = unpack(sol.x)
-    return ShearBuilding(m, k, c)
+                         np.log(model.masses[free_mass])] + ([np.zeros(h.shape[0])] if sensor_gains else []))
+    sol = optimize.least_squares(resid, x0, x_scale=1.0, xtol=1e-10, ftol=1e-10, max_nfev=400)
+    m, k, c, g = unpack(sol.x)
+    return ShearBuilding(m, k, c), np.asarray(g, float)
 
 
-def _building_report(model, frf, modes):
-    resp = model.frequency_response(frf.freq)
+def _building_report(model, frf, modes, gains=None):
+    resp = model.frequency_response(frf.freq) * (1.0 if gains is None else np.asarray(gains)[:, None])
     ratio = resp / frf.response
     err_db = 20 * np.log10(np.abs(ratio))
     err_deg = np.degrees(np.angle(ratio))
@@ -485,4 +503,5 @@ def _building_report(model, frf, modes):
             "identified_freq_hz": [md.freq_hz for md in modes],
             "identified_damping": [md.damping for md in modes],
             "masses": model.masses.tolist(), "stiffness": model.stiffness.tolist(),
-            "damping": model.damping.tolist()}
+            "damping": model.damping.tolist(),
+            "sensor_gains": (np.ones(len(frf.outputs)) if gains is None else np.asarray(gains)).tolist()}

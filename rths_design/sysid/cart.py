@@ -251,6 +251,11 @@ class CartDriveFit:
         n_trim = int(round(self.trim * fs))
         if x.size < 2 * n_trim + 100:
             raise InputError(f"record of {x.size} samples is too short for the cart drive fit")
+        for name, delay in (("latency", self.latency), ("floor_acc_delay", self.floor_acc_delay)):
+            # a shift beyond the trimmed ends would hold the record's first or last sample into the fit
+            if not (np.isfinite(delay) and 0 <= delay <= self.trim):
+                raise InputError(f"{name}: expected a delay of 0 to {self.trim:g} s (the ends trimmed from the "
+                                 f"{x.size / fs:g} s record), found {delay!r}")
         dt = 1.0 / fs
         sos = signal.butter(4, cutoff, fs=fs, output="sos")
         xs = signal.sosfiltfilt(sos, x)

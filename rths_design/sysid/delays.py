@@ -21,7 +21,8 @@ import numpy as np
 from rths_design.errors import InputError
 from rths_design.sysid.frf_estimation import estimate_frf
 
-__all__ = ["estimate_delay", "delays_from_record", "table_overshoot", "trim_loop_delay"]
+__all__ = ["estimate_delay", "delays_from_record", "accelerometer_gains", "sensor_calibration", "read_sensor_gains",
+           "table_overshoot", "trim_loop_delay"]
 
 
 def _h1(u, y, fs, nperseg, band=None):
@@ -87,9 +88,126 @@ def delays_from_record(record, band=(0.5, 10.0)):
         if name not in ch:
             raise InputError(f"{getattr(record, 'path', 'record')}: lacks the channel {name!r}")
     cmd, pos, acc = (np.asarray(ch[n], float) for n in ("table_cmd", "table_pos", "table_acc"))
-    enc_acc = np.zeros_like(pos)
-    enc_acc[1:-1] = (pos[2:] - 2 * pos[1:-1] + pos[:-2]) * fs * fs
+    enc_acc = _encoder_acceleration(pos, fs)
     return {"table": estimate_delay(cmd, pos, fs, band), "sensor": estimate_delay(enc_acc, acc, fs, band)}
+
+
+def _encoder_acceleration(pos, fs):
+    """Second difference of an encoder position, m/s^2 (0 at both ends)."""
+    acc = np.zeros_like(pos)
+    acc[1:-1] = (pos[2:] - 2 * pos[1:-1] + pos[:-2]) * fs * fs
+    return acc
+
+
+def accelerometer_gains(record, floor_gains=None, band=(1.0, 4.0), nperseg=8192):
+    """Sensitivities of the accelerometers relative to their nominal ones, from a playback record.
+
+    The table accelerometer's is the magnitude of its FRF against the
+    encoder's second difference (an acceleration without sensor error) over
+    ``band``, well below the sensor's bandwidth where its dynamics are flat to
+    1e-4; a floor accelerometer's is that times its gain relative to the
+    table's, which the building fit finds
+    (``ShearBuildingFit(sensor_gains=True).gains_``).
+
+    Parameters
+    ----------
+    record : object
+        From :func:`rths_design.io.load_record`, with ``table_pos`` and ``table_acc``.
+    floor_gains : dict, optional
+        Floor channel -> its gain relative to ``table_acc`` (the building fit's).
+    band : (float, float)
+        Band of the magnitude average, Hz.
+    nperseg : int
+        Welch segment length.
+
+    Returns
+    -------
+    dict
+        ``table_acc`` and each channel of ``floor_gains`` -> sensitivity
+        relative to the nominal (1: as the rig's constants say).
+    """
+    fs = record.fs
+    for name in ("table_pos", "table_acc"):
+        if name not in record.channels:
+            raise InputError(f"{getattr(record, 'path', 'record')}: lacks the channel {name!r}")
+    pos = np.asarray(record["table_pos"], float)
+    frf = _h1(_encoder_acceleration(pos, fs), np.asarray(record["table_acc"], float), fs, nperseg, band)
+    coh = np.ones(frf.freq.size) if frf.coherence is None else np.asarray(frf.coherence[0])
+    g0 = float(np.sum(coh * np.abs(frf.response[0])) / np.sum(coh))
+    out = {"table_acc": g0}
+    for name, rel in (floor_gains or {}).items():
+        out[name] = g0 * float(rel)
+    return out
+
+
+def sensor_calibration(relative, record=None, *, fit=None, record_name=None):
+    """The ``sensor_gains`` block of a building document: each accelerometer's sensitivity and where it came from.
+
+    Parameters
+    ----------
+    relative : dict
+        Floor channel -> its gain relative to the FRFs' input ``table_acc``
+        (``ShearBuildingFit(sensor_gains=True).gains_``).
+    record : object, optional
+        A playback record with ``table_pos`` and ``table_acc``
+        (:func:`accelerometer_gains` calibrates the table accelerometer on its
+        encoder); without it the table accelerometer is taken at its nominal
+        sensitivity and the floors' gains are relative to it.
+    fit : dict, optional
+        What fitted the relative gains (recorded as given).
+    record_name : str, optional
+        The record's file, recorded.
+
+    Returns
+    -------
+    dict
+        ``gains`` (channel -> sensitivity relative to the nominal, 1: as the
+        rig's constants say), ``relative_to_table`` and ``sources`` (per
+        channel: ``identified`` with the record or fit, or ``nominal``).
+    """
+    relative = {str(k): float(v) for k, v in relative.items()}
+    fit_source = dict(fit or {}, source="identified")
+    if record is None:
+        gains = dict({"table_acc": 1.0}, **relative)
+        sources = {"table_acc": {"source": "nominal", "note": "not calibrated: the floors' gains are relative to "
+                                                             "the table accelerometer's"}}
+    else:
+        gains = accelerometer_gains(record, relative)
+        sources = {"table_acc": {"source": "identified", "record": record_name,
+                                 "fit": "accelerometer_gains: its FRF against the encoder's second difference, 1-4 Hz"}}
+    for name in relative:
+        sources[name] = dict(fit_source, relative_to="table_acc")
+    return {"gains": gains, "relative_to_table": relative, "sources": sources}
+
+
+def read_sensor_gains(document, source="building"):
+    """The accelerometers' sensitivities of a building document (:func:`sensor_calibration`), None without them.
+
+    Parameters
+    ----------
+    document : dict
+        A building document (``rths building -o``), parsed.
+    source : str
+        Its name, for messages.
+
+    Returns
+    -------
+    (dict, dict) or None
+        ``gains`` (channel -> sensitivity relative to the nominal) and the
+        block's ``sources``; None when the document has no block.
+    """
+    block = document.get("sensor_gains") if isinstance(document, dict) else None
+    if block is None:
+        return None
+    gains = block.get("gains") if isinstance(block, dict) else None
+    if not isinstance(gains, dict) or not gains:
+        raise InputError(f"{source}: malformed sensor_gains (expected {{'gains': {{CHANNEL: GAIN}}, ...}})")
+    out = {}
+    for name, value in gains.items():
+        if not (isinstance(value, (int, float)) and np.isfinite(value) and 0.5 < value < 2.0):
+            raise InputError(f"{source}: sensor_gains.gains.{name} must be a sensitivity in (0.5, 2), got {value!r}")
+        out[str(name)] = float(value)
+    return out, dict(block.get("sources") or {})
 
 
 def table_overshoot(cmd, pos, fs, band=(0.5, 10.0), nperseg=4096):

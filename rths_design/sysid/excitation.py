@@ -31,6 +31,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from rths_runtime.validate import sample_count
 
 from rths_design.errors import InputError
 from rths_design.limits import TABLE_LIMITS, check_peaks, command_derivatives, peaks_of
@@ -103,7 +104,7 @@ def blwn(duration, fs=1000.0, cutoff=10.0, rms_acc=0.5, seed=0, taper=1.0, highp
         raise InputError(f"cutoff: {cutoff} Hz must be below the Nyquist frequency {fs / 2} Hz")
     if highpass >= cutoff:
         raise InputError(f"highpass: {highpass} Hz must be below cutoff {cutoff} Hz")
-    n = int(round(duration * fs))
+    n = sample_count(duration, fs, "duration")  # refused before anything is allocated
     n_taper = int(round(taper * fs))
     if taper < 0 or n - 2 * n_taper < int(fs / highpass):
         raise InputError(

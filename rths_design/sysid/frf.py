@@ -97,6 +97,38 @@ class FRF(JsonDocument):
             arr = getattr(self, name)
             if arr is not None and arr.shape != self.response.shape:
                 raise InputError(f"FRF {name} has shape {arr.shape}, expected {self.response.shape}")
+        self._check_values()
+
+    def _check_values(self):
+        """Refuse grids and values no estimator produces: what a file or a caller must not slip in."""
+        f = self.freq
+        if f.size == 0:
+            raise InputError("FRF freq: expected at least one frequency, found none")
+        if not np.all(np.isfinite(f)) or f[0] <= 0 or np.any(np.diff(f) <= 0):
+            bad = f[~np.isfinite(f)][:1] if not np.all(np.isfinite(f)) else (f[:1] if f[0] <= 0 else
+                                                                               f[1:][np.diff(f) <= 0][:1])
+            raise InputError(f"FRF freq: expected finite frequencies > 0 Hz, strictly increasing, "
+                             f"found {bad[0]:g}")
+        if not np.all(np.isfinite(self.response)):
+            raise InputError(f"FRF response: expected finite values, found "
+                             f"{int(np.sum(~np.isfinite(self.response)))} non-finite point(s)")
+        if self.coherence is not None:
+            c = self.coherence
+            ok = np.isfinite(c) & (c >= -1e-9) & (c <= 1 + 1e-9)
+            if not ok.all():
+                raise InputError(f"FRF coherence: expected values in [0, 1], found {c[~ok][0]:g}")
+        if self.variance is not None and np.any(np.isnan(self.variance) | (self.variance < 0)):
+            bad = self.variance[np.isnan(self.variance) | (self.variance < 0)][0]
+            raise InputError(f"FRF variance: expected values >= 0, found {bad:g}")
+        for name, value in (("fs", self.fs), ("delay_removed", self.delay_removed)):
+            if not np.isfinite(value) or (name == "fs" and value < 0):
+                raise InputError(f"FRF {name}: expected a finite number{' >= 0' if name == 'fs' else ''}, "
+                                 f"found {value:g}")
+        if not (np.isfinite(self.n_averages) and self.n_averages > 0):
+            raise InputError(f"FRF n_averages: expected a finite number > 0, found {self.n_averages:g}")
+        if self.fs > 0 and f[-1] > self.fs / 2 * (1 + 1e-9):
+            raise InputError(f"FRF freq: expected frequencies up to the Nyquist frequency {self.fs / 2:g} Hz, "
+                             f"found {f[-1]:g}")
 
     # -- views ---------------------------------------------------------------
     @property

@@ -40,6 +40,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from rths_runtime.validate import sample_count
 
 from rths_design.errors import InputError
 from rths_design.limits import TABLE_LIMITS, check_peaks, peaks_of
@@ -170,6 +171,7 @@ def multisine(*, fs=1000.0, period=20.0, n_periods=6, band=(0.5, 10.0), rms_acc=
     rms_acc = _positive("rms_acc", rms_acc)
     if int(n_periods) != n_periods or n_periods < 2:
         raise InputError(f"n_periods must be an integer >= 2, got {n_periods}")
+    sample_count(period * n_periods, fs, "period * n_periods")  # refused before anything is allocated
     lo, hi = (float(b) for b in band)
     if not 0 < lo < hi:
         raise InputError(f"band must satisfy 0 < lo < hi (Hz), got {band}")

@@ -26,6 +26,7 @@ holds ``{"fits": [...]}`` (:func:`write_fits`).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -249,8 +250,19 @@ class DelayedPlant(JsonDocument):
         num, den = np.asarray(d["num"], float), np.asarray(d["den"], float)
         if num.ndim != 1 or den.ndim != 1 or not (np.all(np.isfinite(num)) and np.all(np.isfinite(den))):
             raise ValueError("num and den must be finite 1-D lists")
-        band = tuple(float(b) for b in d.get("band", (0.0, 0.0)))
-        return cls(control.tf(num, den), float(d.get("delay", 0.0)), band, dict(d.get("report") or {}),
+        if not np.any(num) or den.size == 0 or den[0] == 0 or num.size > den.size:
+            raise InputError(f"num, den: expected a proper transfer function (num not all zero, deg num <= deg "
+                             f"den, den[0] != 0), found num {num.tolist()}, den {den.tolist()}")
+        delay = d.get("delay", 0.0)
+        if isinstance(delay, bool) or not isinstance(delay, (int, float)) or not (math.isfinite(delay) and delay >= 0):
+            raise InputError(f"delay: expected a finite number >= 0 s, found {delay!r}")
+        band = d.get("band", (0.0, 0.0))
+        if (not isinstance(band, (list, tuple)) or len(band) != 2 or
+                any(isinstance(b, bool) or not isinstance(b, (int, float)) or not math.isfinite(b) or b < 0
+                    for b in band) or band[0] > band[1]):
+            raise InputError(f"band: expected [LO, HI] Hz with 0 <= LO <= HI, found {band!r}")
+        band = tuple(float(b) for b in band)
+        return cls(control.tf(num, den), float(delay), band, dict(d.get("report") or {}),
                    str(d.get("input", "u")), str(d.get("output", "y0")))
 
     @classmethod

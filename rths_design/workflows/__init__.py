@@ -16,7 +16,12 @@ Modules, in the order the demo runs them (:mod:`rths_design.workflows.demo`,
   full test;
 * :mod:`~rths_design.workflows.highrise`: Realization 2 with a taller
   numerical top;
-* :mod:`~rths_design.workflows.common`: what they share.
+* :mod:`~rths_design.workflows.common`: what they share;
+* :mod:`~rths_design.workflows.campaign` (steps in
+  :mod:`~rths_design.workflows.campaign_steps`): ``rths campaign``, the documented
+  commands end to end with a state file, pausing where the lab acts;
+* :mod:`~rths_design.workflows.twin_truth`: the twin's own truth (its structure, cart plant and the
+  masses a lab would weigh on it), for rehearsals and comparisons only.
 
 Names are imported lazily (PEP 562), so importing one workflow does not load
 the others.

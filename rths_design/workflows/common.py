@@ -14,6 +14,7 @@ API a user has: :func:`rths_design.lab.play` for open-loop playback and
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -189,8 +190,8 @@ def paper_earthquakes(motions_dir):
     return [("Kanai-Tajimi (seed 0)", kanai_tajimi(duration=30.0, seed=0), "kanai_tajimi(duration=30, seed=0)")]
 
 
-def fit_rths_scale(bundle, xg):
-    """Largest scale (with 5 % margin) that the pre-run check accepts for a test of ``xg``.
+def fit_rths_scale(bundle, xg, fraction=0.95):
+    """A scale the runtime's preflight accepts for a test of ``xg``: ``fraction`` of the largest that passes.
 
     Parameters
     ----------
@@ -198,27 +199,33 @@ def fit_rths_scale(bundle, xg):
         The loaded whole-test bundle.
     xg : array_like
         Ground (table) displacement at scale 1, m.
+    fraction : float
+        Of the largest passing scale (the preflight's own margin is on top).
 
     Returns
     -------
     float
+        0 when no scale passes (the bias and noise alone fill a stroke).
     """
-    import re
+    from rths_runtime.loops.preflight import preflight
 
-    from rths_runtime.errors import TestError
-    from rths_runtime.loops.preflight import check_test_feasible
-
-    scale = 1.0
-    for _ in range(6):
-        try:
-            check_test_feasible(bundle, (np.asarray(xg) * scale).tolist())
-            return scale
-        except TestError as exc:
-            found = re.search(r"at most ([0-9.e+-]+)", str(exc))
-            if found is None:
-                raise
-            scale *= 0.95 * float(found.group(1))
-    raise RuntimeError("no feasible scale found in 6 tries")
+    x = np.asarray(xg, float)
+    scale = preflight(bundle, x.tolist()).max_scale
+    # the part of a prediction that does not scale (the friction mismatch's sign pattern, through the loop)
+    # depends on the motion's level: check again at the scale found, and keep the largest one that passed
+    passed = 0.0
+    for _ in range(8):
+        if not 0.0 < scale < math.inf:
+            break
+        again = preflight(bundle, (scale * x).tolist()).max_scale
+        if again >= 1.0:
+            passed = max(passed, scale)
+            if again < 1.01:
+                break
+            scale *= again
+        else:  # refused at the scale it named: the non-scaling part grew with the level; step below it
+            scale *= 0.97 * again
+    return fraction * (passed if math.isfinite(scale) else scale)
 
 
 def run_rths(spec, bundle, xg, path, *, seed=0):
@@ -276,9 +283,9 @@ def aligned_numerical(record, bundle, name):
     -------
     numpy.ndarray
     """
-    lag = record.metadata.get("test", {}).get("num_time_lag", 0.0) - bundle.delays.get("sensor", 0.0)
-    t = record.t - record.t[0]
-    return np.interp(t + lag, t, record[name])
+    from rths_design.evaluation import numerical_floor
+
+    return numerical_floor(record, name, sensor_delay=bundle.delays.get("sensor", 0.0))
 
 
 def ground_acceleration(xg, fs=FS):

@@ -42,7 +42,7 @@ class TwinCompensation:
     cart_drive: dict | None
 
 
-def compensate_twin(bundles, *, seed=0, duration=30.0, channels=None):
+def compensate_twin(bundles, *, seed=0, duration=30.0, channels=None, variation=0.0):
     """Identify, compensate and verify the twin's channels; filter bundles written to ``bundles``.
 
     Parameters
@@ -55,6 +55,8 @@ def compensate_twin(bundles, *, seed=0, duration=30.0, channels=None):
         Length of each run, s.
     channels : list of str, optional
         Subset of :data:`~rths_design.compensation.twin_check.CHANNELS`.
+    variation : float
+        The twin unit's variation (0: the nominal twin).
 
     Returns
     -------
@@ -63,7 +65,7 @@ def compensate_twin(bundles, *, seed=0, duration=30.0, channels=None):
     from rths_design.compensation.twin_check import check_twin
 
     bundles.mkdir(parents=True, exist_ok=True)
-    res = check_twin(seed=seed, duration=duration, workdir=bundles, channels=channels)
+    res = check_twin(seed=seed, duration=duration, workdir=bundles, channels=channels, variation=variation)
     fits = {ch: r["fit"] for ch, r in res.items()}
     comps = {ch: r["id"]["C_convex"] for ch, r in res.items()}
     drive = res.get("cart1_pos", {}).get("cart_drive")

@@ -51,7 +51,7 @@ Steps (the issue's numbering in brackets):
 6. Realization 1 on twin ``top`` against the full test (:mod:`rths_design.workflows.realization1`).
 7. [5] Realization 2 on twin ``bottom`` against the full test
    (:mod:`rths_design.workflows.realization2`): the standard path
-   (``mass=auto`` compensator, 0.1 Hz washout, 2 s start-up bias average),
+   (``mass=auto`` compensator, 0.2 Hz drift filter, 30 s start-up bias average),
    BLWN modes and peaks, the paper's earthquakes scaled by the pre-run
    check, the drive model's delay margin checked on the twin at 0.9 and 1.1
    times it, and the instability detector stopping a diverging test.

@@ -64,7 +64,9 @@ def step_highrise(ctx):
         Figure name -> file name under ``ctx.out`` (none).
     """
     from rths_design.stability import psi, realization2
+    from rths_design.workflows.twin_truth import weigh
 
+    w = weigh()  # the demo's weighed floor plate and cart (the nominal twin's, as a scale reads them)
     b = ctx.results["building"]
     n = HIGHRISE_STORIES
     tall = highrise_building(b, n)
@@ -73,7 +75,8 @@ def step_highrise(ctx):
     rows = []
     for label, structure in (("two-story (the paper)", b), (f"{n}-story", tall)):
         loop = realization2(structure, cart=1.0, sensor=H_1.tf, delays={"actuator": ACTUATOR_LATENCY,
-                                                                        "sensor": H_1.delay}, cart_mode="force")
+                                                                        "sensor": H_1.delay}, cart_mode="force",
+                            rig_floor_mass=w["floor"] + w["cart"], cart_mass=w["cart"])
         loops[label] = loop
         margin = loop.margin()
         feas = feasibility_rows(demo_motions(ctx.motions_dir, ctx.results.get("motion"), ctx.quick), loop)

@@ -63,22 +63,9 @@ from rths_design.io import GroundMotion, load_ground_motion
 from rths_runtime.twin import hydraulic
 from rths_runtime.twin.hydraulic import HydraulicParams
 
-__all__ = [
-    "REFERENCE_STIFFNESS",
-    "CASES",
-    "PUBLISHED",
-    "EL_CENTRO",
-    "SAMPLE_PI",
-    "SAMPLE_LEAD",
-    "BenchmarkRun",
-    "reference_structure",
-    "sample_controller",
-    "feedforward_feedback",
-    "controller_state_space",
-    "ground_acceleration",
-    "criteria",
-    "simulate_benchmark",
-]
+__all__ = ["REFERENCE_STIFFNESS", "CASES", "PUBLISHED", "EL_CENTRO", "SAMPLE_PI", "SAMPLE_LEAD", "BenchmarkRun",
+           "reference_structure", "sample_controller", "feedforward_feedback", "controller_state_space",
+           "ground_acceleration", "criteria", "simulate_benchmark"]
 
 REFERENCE_STIFFNESS = np.array([
     [26054883.88, -23133938.88, 5937035.46],

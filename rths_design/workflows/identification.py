@@ -112,7 +112,7 @@ def identify_modes(record, outputs, n_modes, band):
     return frf, welch, modal
 
 
-def identify_twin(config, outputs, n_modes, band, duration, out, *, seed=0, log=print):
+def identify_twin(config, outputs, n_modes, band, duration, out, *, seed=0, log=print, variation=0.0):
     """BLWN on a twin configuration, its FRFs and modes against the twin's eigen-analysis.
 
     Parameters
@@ -133,6 +133,8 @@ def identify_twin(config, outputs, n_modes, band, duration, out, *, seed=0, log=
         Seed of the excitation and the twin.
     log : callable
         One-line progress messages.
+    variation : float
+        The twin unit's variation (``TwinCard(variation=..., seed=seed)``; 0: the nominal twin).
 
     Returns
     -------
@@ -145,10 +147,11 @@ def identify_twin(config, outputs, n_modes, band, duration, out, *, seed=0, log=
     cmd = blwn(duration, fs=FS, cutoff=10.0, rms_acc=0.5, seed=seed)
     log(f"  BLWN {duration:.0f} s on twin:{config}")
     path = out / f"blwn_{config}.rec"
-    record, run = play(f"twin:{config}", cmd, FS, path, seed=seed, metadata={"demo_step": f"blwn_{config}"})
+    spec = f"twin:{config}" + (f":variation={variation:g}" if variation else "")
+    record, run = play(spec, cmd, FS, path, seed=seed, metadata={"demo_step": f"blwn_{config}"})
     check_run(run, f"BLWN on twin:{config}")
     frf, welch, modal = identify_modes(record, outputs, n_modes, band)
-    truth = TwinCard(config=config, fs=FS, seed=seed).true_modes()
+    truth = TwinCard(config=config, fs=FS, seed=seed, variation=variation).true_modes()
     true_f = [float(f) for f in truth.frequencies]
     true_z = [float(z) for z in truth.damping]
     modes = []
@@ -175,8 +178,8 @@ def _mode_table(modes, paper):
             "rows": rows}
 
 
-def fit_building(frf, log=print):
-    """Two-story shear building from the full FRFs, top floor's mass known (the twin's m2).
+def fit_building(frf, log=print, known_mass=None, truth=None, sensor_gains=False):
+    """Two-story shear building from the full FRFs, top floor's mass known (weighed; default the twin's m2).
 
     Parameters
     ----------
@@ -184,6 +187,12 @@ def fit_building(frf, log=print):
         Table acceleration to both floor accelerations (twin ``full``).
     log : callable
         One-line progress messages.
+    known_mass : float, optional
+        The top floor's weighed mass, kg (default the nominal twin's).
+    truth : ShearBuilding, optional
+        The unit's true structure the parameters are compared with (default the nominal twin's).
+    sensor_gains : bool
+        Also fit each floor accelerometer's gain relative to the table's (``fit.gains_``).
 
     Returns
     -------
@@ -192,13 +201,15 @@ def fit_building(frf, log=print):
     params : list of dict
         Per parameter: identified and twin value, unit, relative error.
     """
-    from rths_design.stability import twin_structure
+    from rths_design.workflows.twin_truth import twin_structure
     from rths_design.sysid.building import ShearBuildingFit
 
-    truth, _ = twin_structure()
+    if truth is None:
+        truth, _ = twin_structure()
+    m2 = float(truth.masses[1] if known_mass is None else known_mass)
     # the top floor (plate and locked cart) can be weighed; the bottom floor's share of the
     # columns and the upper unit's base cannot, so m1 is identified from the mode shapes
-    fit = ShearBuildingFit(n_stories=2, known_mass=(2, truth.masses[1]), band=(0.5, 6.0)).fit(frf)
+    fit = ShearBuildingFit(n_stories=2, known_mass=(2, m2), band=(0.5, 6.0), sensor_gains=sensor_gains).fit(frf)
     model = fit.model_
     log(f"  shear building: m1 {model.masses[0]:.3f} kg, k1 {model.stiffness[0]:.1f} N/m, "
         f"k2 {model.stiffness[1]:.1f} N/m")

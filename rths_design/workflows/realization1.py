@@ -24,7 +24,7 @@ from rths_design.workflows.common import (FS, PAPER, aligned_numerical, fit_rths
 __all__ = ["realization1_bundle", "step_realization1"]
 
 
-def realization1_bundle(building, out, *, seed=0):
+def realization1_bundle(building, out, *, seed=0, variation=0.0, bundle_options=None):
     """Delays from a short playback, a trial run trimmed against the building's loop model, the final bundle.
 
     Parameters
@@ -35,6 +35,11 @@ def realization1_bundle(building, out, *, seed=0):
         Output folder: ``r1_delays.rec``, ``r1_trial.rec`` and ``bundles/r1_test.json``.
     seed : int
         Seed of the excitations and the twin.
+    variation : float
+        The twin unit's variation (0: the nominal twin).
+    bundle_options : dict, optional
+        More keyword arguments of :func:`rths_design.bundles.build_test_bundle` (``sensor_gain``: the
+        floor-2 accelerometer's identified sensitivity, also applied to the trial's record).
 
     Returns
     -------
@@ -52,15 +57,18 @@ def realization1_bundle(building, out, *, seed=0):
     from rths_design.sysid.excitation import blwn
     from rths_runtime.bundle import load_test_bundle, loads_test_bundle, write_test_bundle
 
-    record, _ = play("twin:top", blwn(20.0, fs=FS, seed=seed + 11), FS, out / "r1_delays.rec", seed=seed)
+    spec = "twin:top" + (f":variation={variation:g}" if variation else "")
+    record, _ = play(spec, blwn(20.0, fs=FS, seed=seed + 11), FS, out / "r1_delays.rec", seed=seed)
     delays = delays_from_record(record)
-    trial = loads_test_bundle(json.dumps(build_test_bundle(1, building, 1, FS, delays=dict(delays))))
-    rec, _ = run_rths("twin:top", trial, blwn(30.0, fs=FS, seed=seed + 4, rms_acc=0.2), out / "r1_trial.rec",
+    options = dict(bundle_options or {})
+    trial = loads_test_bundle(json.dumps(build_test_bundle(1, building, 1, FS, delays=dict(delays), **options)))
+    rec, _ = run_rths(spec, trial, blwn(30.0, fs=FS, seed=seed + 4, rms_acc=0.2), out / "r1_trial.rec",
                       seed=seed)
-    residual = trim_loop_delay(rec["num_ag"], rec["floor2_acc"], FS, realization1(building))
+    gain = float(options.get("sensor_gain") or 1.0)
+    residual = trim_loop_delay(rec["num_ag"], rec["floor2_acc"] / gain, FS, realization1(building))
     final = dict(delays, sensor=delays["sensor"] + residual)
     (out / "bundles").mkdir(exist_ok=True)
-    path = write_test_bundle(out / "bundles" / "r1_test.json", build_test_bundle(1, building, 1, FS, delays=final))
+    path = write_test_bundle(out / "bundles" / "r1_test.json", build_test_bundle(1, building, 1, FS, delays=final, **options))
     return load_test_bundle(path, fs=FS), delays, residual
 
 

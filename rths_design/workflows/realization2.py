@@ -2,7 +2,7 @@
 
 Step 7 of the demo.  The physical bottom story stands on the table, the
 identified top story is numerical, its shear applied by cart 1 (the standard
-path: ``mass=auto`` convex mass-path compensator, 0.1 Hz washout, 2 s
+path: ``mass=auto`` convex mass-path compensator, 0.2 Hz drift filter, 30 s
 start-up bias average).  :func:`realization2_design` builds the bundle and
 the loop model of the same identified parts; the test is compared with the
 full twin played with the same table command (BLWN modes and peaks, the
@@ -62,19 +62,21 @@ class Realization2Design:
     alternatives: dict
 
 
-def realization2_design(building, out, *, seed=0, cart_drive=None):
+def realization2_design(building, out, *, seed=0, cart_drive=None, bundle_options=None):
     """Realization 2 bundle from the identified parts, and the drive model of its loop from the same parts.
 
     The sensor delay is the identified one (``delays_from_record`` on the
     Realization 1 step's playback record ``out/r1_delays.rec``, table
     accelerometer against the encoder's second difference; played again when
     that file is absent); the cart drive is ``cart_drive`` (the compensation
-    step's ``CartDriveFit``), or without it the datasheet model with the
-    twin's Coulomb friction.  The loop model
+    step's ``CartDriveFit``), or without it the datasheet model (nominal,
+    no Coulomb friction).  The masses are the weighed ones of
+    ``bundle_options`` (required: ``rig_floor_mass``, and ``cart_mass``
+    unless the drive fit's mass is taken).  The loop model
     (:func:`rths_design.stability.realization2`, ``cart_mode="drive"``) is
     built from the identified building's bottom story, that drive and the
     accelerometer model of the identified delay: the twin's parameters are
-    not used.  Defaults otherwise (``mass=auto``, 0.1 Hz washout).
+    not used.  Defaults otherwise (``mass=auto``, 0.2 Hz drift filter).
 
     Parameters
     ----------
@@ -86,6 +88,9 @@ def realization2_design(building, out, *, seed=0, cart_drive=None):
         Seed of the playback and the twin.
     cart_drive : dict, optional
         Identified cart drive (the :class:`~rths_design.sysid.cart.CartDriveModel` fields).
+    bundle_options : dict
+        More keyword arguments of :func:`rths_design.bundles.build_test_bundle`: the weighed
+        ``rig_floor_mass`` (required) and ``cart_mass``, ``compensators``, ``washout_hz``...
 
     Returns
     -------
@@ -100,7 +105,6 @@ def realization2_design(building, out, *, seed=0, cart_drive=None):
     from rths_design.sysid.excitation import blwn
     from rths_runtime import rig as R
     from rths_runtime.bundle import load_test_bundle, write_test_bundle
-    from rths_runtime.twin.params import TwinParams
 
     path = out / "r1_delays.rec"
     if path.is_file():
@@ -112,25 +116,34 @@ def realization2_design(building, out, *, seed=0, cart_drive=None):
         cart = CartDriveModel(**{f.name: float(cart_drive[f.name]) for f in fields(CartDriveModel)})
         source = "identified (compensation step, CartDriveFit)"
     else:
-        cart = CartDriveModel.nominal(n_weights=2)
-        cart.coulomb = TwinParams().cart_coulomb
-        source = "datasheet, twin Coulomb friction"
-    doc = build_test_bundle(2, building, 1, FS, delays={"sensor": sensor}, compensators={"mass": "auto"}, cart=cart)
+        cart = None  # build_test_bundle takes the datasheet's (nominal, said so in the bundle)
+        source = "datasheet (nominal, no Coulomb friction)"
+    options = dict(bundle_options or {})
+    comps = dict({"mass": "auto"}, **options.pop("compensators", {}))
+    identified = {"delays.sensor": {"source": "identified", "record": str(path), "fit": "delays_from_record"},
+                  **{k: {"source": "identified", "fit": "the identification step's shear building"}
+                     for k in ("stories", "m2", "m1_reference")}}
+    if cart is not None:
+        identified.update({f"cart.{k}": {"source": "identified", "fit": "the compensation step's CartDriveFit"}
+                           for k in ("force_per_volt", "damping", "coulomb")})
+    options["sources"] = dict(identified, **options.get("sources", {}))
+    doc = build_test_bundle(2, building, 1, FS, delays={"sensor": sensor}, compensators=comps, cart=cart, **options)
     (out / "bundles").mkdir(exist_ok=True)
     path = write_test_bundle(out / "bundles" / "r2_test.json", doc)
     par = doc["parameters"]
     zeta = 0.7  # the accelerometer model of build_test_bundle (sensor_model)
     plant = CartPlant(floor_mass=float(par["p"]), cart_mass=float(par["m_amd"]), k1=float(building.stiffness[0]),
-                      c1=float(building.damping[0]), force_per_volt=cart.force_per_volt, damping=cart.damping,
+                      c1=float(building.damping[0]), force_per_volt=float(doc["cart"]["force_per_volt"]),
+                      damping=float(doc["cart"]["damping"]),
                       sensor_hz=2 * zeta / sensor / (2 * np.pi), sensor_zeta=zeta,
-                      velocity_filter_hz=R.VELOCITY_FILTER_HZ)
+                      velocity_filter_hz=R.VELOCITY_FILTER_HZ, sensor_gain=float(par.get("sensor_gain", 1.0)))
     loop = realization2(cart_mode="drive", bundle=doc, plant=plant)
     # the same loop with the mass path uncompensated (K_m = 1) and with the first-order lead, for comparison
     others = {}
     for label, comp in (("uncompensated (K_m = 1)", filter_entry(UNIT_SOS, "floor1_acc", "m/s^2")),
                         ("first-order lead (mass=lead)", "lead")):
-        alt = build_test_bundle(2, building, 1, FS, delays={"sensor": sensor}, compensators={"mass": comp},
-                                cart=cart)
+        alt = build_test_bundle(2, building, 1, FS, delays={"sensor": sensor}, compensators=dict(comps, mass=comp),
+                                cart=cart, **options)
         others[label] = realization2(cart_mode="drive", bundle=alt, plant=plant).margin()
     return Realization2Design(load_test_bundle(path, fs=FS), doc, loop, source, others)
 
@@ -223,6 +236,7 @@ def onset_check(bundle, margin, out, *, seed=0, log=print):
     # full length in quick mode too: near the margin the decay is slow (a few 0.01 /s), shorter tails misjudge it
     forced, free = 10.0, 20.0
     xg = np.concatenate([blwn(forced, fs=FS, seed=seed + 3, rms_acc=0.03), np.zeros(int(free * FS))])
+    xg = xg * min(1.0, fit_rths_scale(bundle, xg))  # as a lab would: the preflight's scale (linear: same verdict)
     # judged on the tail: the loop's own dynamics, 2 s after the table came to rest
     start = int((forced + 2.0) * FS)
     rows, runs = [], []
@@ -241,6 +255,7 @@ def onset_check(bundle, margin, out, *, seed=0, log=print):
             f"{growth if growth is None else f'{growth:+.3f} /s'}"
             f"{', stopped: ' + str(s.get('reason')) if s.get('tripped') else ''}")
     xd = np.concatenate([blwn(forced, fs=FS, seed=seed + 5, rms_acc=0.03), np.zeros(int(10.0 * FS))])
+    xd = xd * min(1.0, fit_rths_scale(bundle, xd))
     _, s = run_delayed(bundle, xd, DETECTOR_DELAY, out / "r2_detector.rec", seed=seed)
     peaks = s.get("peaks", {})
     detector = {"delay_ms": 1e3 * DETECTOR_DELAY, "tripped": bool(s.get("tripped")), "reason": s.get("reason"),
@@ -281,8 +296,8 @@ def step_realization2(ctx):
     """Step 7: Realization 2 on twin ``bottom`` (proposed by the paper): BLWN, earthquakes, margin and onset.
 
     The physical bottom story on the table, the identified top story numerical,
-    its shear applied by cart 1 (the standard path: ``mass=auto`` compensator, 0.1 Hz
-    washout, 2 s start-up bias average), against the full twin played with the
+    its shear applied by cart 1 (the standard path: ``mass=auto`` compensator, 0.2 Hz
+    drift filter, 30 s start-up bias average), against the full twin played with the
     same table command.  The drive model's predicted delay margin (extra delay
     on the floor-1 accelerometer) is checked on the twin at
     :data:`ONSET_FACTORS` of it, and a run with :data:`DETECTOR_DELAY` shows the
@@ -307,8 +322,18 @@ def step_realization2(ctx):
     from rths_design.sysid.excitation import blwn
     from rths_runtime.loops import R2_SETTLE
 
-    design = realization2_design(ctx.results["building"], ctx.out, seed=ctx.seed,
-                                 cart_drive=ctx.results.get("cart_drive"))
+    from rths_design.workflows.twin_truth import weigh
+
+    # the masses as a lab takes them: the floor plate weighed (the demo states the value: the twin's, as a
+    # scale reads it), the cart's the mass its drive fit was given (weighed too without a fit)
+    drive = ctx.results.get("cart_drive")
+    weighed = weigh()
+    masses = {"rig_floor_mass": weighed["floor"]} if drive else {"rig_floor_mass": weighed["floor"],
+                                                                 "cart_mass": weighed["cart"]}
+    ctx.log(f"  weighed: floor 1 plate {weighed['floor']:.3f} kg; cart "
+            + (f"{float(drive['mass']):.3f} kg (its drive fit's)" if drive else f"{weighed['cart']:.3f} kg"))
+    design = realization2_design(ctx.results["building"], ctx.out, seed=ctx.seed, cart_drive=drive,
+                                 bundle_options=masses)
     bundle, loop, drive_source, other_margins = design.bundle, design.loop, design.cart_source, design.alternatives
     margin = loop.margin()
     for label, m in other_margins.items():
@@ -318,6 +343,7 @@ def step_realization2(ctx):
             f"{margin.omega / (2 * np.pi):.2f} Hz")
     # BLWN: the same table motion on the full structure and on the hybrid one
     xg = blwn(40.0 if ctx.quick else 60.0, fs=FS, seed=ctx.seed + 3, rms_acc=0.05)
+    xg = xg * min(1.0, fit_rths_scale(bundle, xg))  # scaled to what the preflight accepts, as a lab runs it
     full, _ = play("twin:full", xg, FS, ctx.out / "r2_blwn_full.rec", seed=ctx.seed, truth=True)
     hyb, run = run_rths("twin:bottom", bundle, xg, ctx.out / "r2_blwn.rec", seed=ctx.seed)
     true, _ = realization2_floors(hyb, bundle)
@@ -370,6 +396,7 @@ def step_realization2(ctx):
     section = {
         "bundle": str(ctx.out / "bundles" / "r2_test.json"), "sensor_delay_ms": 1e3 * bundle.delays["sensor"],
         "washout_hz": bundle.cart["washout_hz"], "settle_s": R2_SETTLE,
+        "weighed_kg": {"floor_plate": float(bundle.parameters["p"]), "cart": float(bundle.parameters["m_amd"])},
         "modes": modes, "blwn_floors": blwn_err, "earthquakes": quakes,
         "margin": {"predicted_ms": 1e3 * margin.tau, "omega_hz": margin.omega / (2 * np.pi),
                    "neutral": bool(margin.neutral), "cart_drive": drive_source,

@@ -22,7 +22,7 @@ from rths_design.workflows.common import ACTUATOR_LATENCY, FS, PAPER, pyplot
 __all__ = ["stability_loops", "loop_summary", "demo_motions", "feasibility_rows", "step_stability"]
 
 
-def stability_loops(building, fits, compensators):
+def stability_loops(building, fits, compensators, masses=None):
     """Realization 1 and 2 loops, uncompensated and compensated, from the identified parts.
 
     Parameters
@@ -33,6 +33,10 @@ def stability_loops(building, fits, compensators):
         Channel -> fit ``G(s) e^{-s tau}`` (``table_pos``, ``floor2_acc``, ``floor1_acc``).
     compensators : dict
         Channel -> continuous compensator (``table_pos``, ``floor2_acc``, ``floor1_acc``).
+    masses : dict, optional
+        Realization 2's weighed masses, ``floor`` (floor 1 without the cart) and ``cart`` (kg), as
+        :func:`rths_design.workflows.twin_truth.weigh` returns them; default the nominal twin's (the
+        demo's rehearsal).
 
     Returns
     -------
@@ -42,7 +46,10 @@ def stability_loops(building, fits, compensators):
     import control as ct
 
     from rths_design.stability import realization1, realization2
+    from rths_design.workflows.twin_truth import weigh
 
+    w = weigh() if masses is None else masses
+    r2_masses = {"rig_floor_mass": w["floor"] + w["cart"], "cart_mass": w["cart"]}
     comps = compensators
     G_t, H_2, H_1 = fits["table_pos"], fits["floor2_acc"], fits["floor1_acc"]
     d1 = {"actuator": G_t.delay, "sensor": H_2.delay}
@@ -57,9 +64,10 @@ def stability_loops(building, fits, compensators):
                                         compensator=comps["table_pos"].tf, delays=d1),
         },
         "realization2": {
-            "uncompensated": realization2(building, cart=1.0, sensor=H_1.tf, delays=d2, cart_mode="force"),
+            "uncompensated": realization2(building, cart=1.0, sensor=H_1.tf, delays=d2, cart_mode="force",
+                                          **r2_masses),
             "compensated": realization2(building, cart=1.0, sensor=H_1.tf, compensator=comps["floor1_acc"].tf,
-                                        delays=d2, cart_mode="force"),
+                                        delays=d2, cart_mode="force", **r2_masses),
         },
     }
 

@@ -326,8 +326,15 @@ def write_bundle(path, document):
         When the document is not a valid sealed bundle.
     """
     text = dumps_bundle(document)
-    Path(path).write_text(text, encoding="utf-8")
+    _write_atomically(path, text)
     return Path(path)
+
+
+def _write_atomically(path, text):
+    from rths_runtime.atomic import atomic_path
+
+    with atomic_path(path) as tmp:
+        Path(tmp).write_text(text, encoding="utf-8")
 
 
 # --- loading ------------------------------------------------------------------

@@ -164,6 +164,13 @@ def _reject_constant(name):
     raise ValueError(f"non-finite number {name} is not allowed")
 
 
+def _finite_float(text):
+    value = float(text)
+    if value in (float("inf"), float("-inf")):  # 1e999: a number JSON has, a float has not
+        raise ValueError(f"number {text[:40]} overflows a float")
+    return value
+
+
 def parse_bundle_json(text, source):
     """Parse bundle JSON text (no ``NaN``/``Infinity``); a one-line BundleError when it is not JSON.
 
@@ -180,7 +187,7 @@ def parse_bundle_json(text, source):
         The parsed document (not yet checked).
     """
     try:
-        return json.loads(text, parse_constant=_reject_constant)
+        return json.loads(text, parse_constant=_reject_constant, parse_float=_finite_float)
     except (ValueError, RecursionError) as exc:
         first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise BundleError(f"{source}: not valid bundle JSON ({first})") from None

@@ -156,6 +156,31 @@ def _check_numerical(source, num, realization, fs):
             _num(source, v, f"{where}.stories.{key}[{i}]", nonneg=True)
 
 
+def _check_force_loop(source, loop, fs):
+    """``cart.force_loop``: a stable reference, a controller whose poles may reach ``|z| = 1`` (integrators)."""
+    import cmath
+
+    if not isinstance(loop, dict):
+        fail(source, "cart.force_loop must be an object (reference, controller)")
+    lag = loop.get("position_lag", 0.0)
+    if isinstance(lag, bool) or not isinstance(lag, (int, float)) or not 0.0 <= lag * fs <= 2.0:
+        fail(source, f"cart.force_loop.position_lag must be a delay in s from 0 to 2 samples, got {lag!r}")
+    for key, limit in (("reference", 1.0), ("controller", 1.0 + 1e-9)):
+        rows = loop.get(key)
+        where = f"cart.force_loop.{key}"
+        if not isinstance(rows, list) or not rows:
+            fail(source, f"{where} must be a non-empty list of sections")
+        for i, row in enumerate(rows):
+            _matrix(source, [row], 1, 6, f"{where}[{i}]")
+            if row[3] != 1.0:
+                fail(source, f"{where}[{i}] must have a0 == 1 (scipy sosfilt convention), got {row[3]!r}")
+            disc = cmath.sqrt(row[4] * row[4] - 4.0 * row[5])
+            for pole in ((-row[4] + disc) / 2.0, (-row[4] - disc) / 2.0):
+                if abs(pole) >= limit:
+                    fail(source, f"{where}[{i}] has a pole of |z| = {abs(pole):.6g} (allowed: "
+                                 f"{'< 1' if key == 'reference' else '<= 1, integrators'})")
+
+
 def _check_compensators(source, comps, realization, fs):
     if not isinstance(comps, dict):
         fail(source, "'compensators' must be an object mapping roles to filters")
@@ -195,7 +220,7 @@ def _validate_test(document, source, fs=None, sealed=True):
         fail(source, f"Realization {r} runs on configuration {CONFIG_OF[r]!r}, the bundle says {config!r}")
     if config not in _rig.CONFIGURATIONS:
         fail(source, f"configuration must be one of {', '.join(_rig.CONFIGURATIONS)}, got {config!r}")
-    for key in ("parameters", "delays", "limits", "channels", "provenance", "detector", "cart"):
+    for key in ("parameters", "delays", "limits", "channels", "provenance", "detector", "cart", "uncertainty"):
         if key in document and not isinstance(document[key], dict):
             fail(source, f"'{key}' must be an object")
     params = document.get("parameters", {})
@@ -227,6 +252,8 @@ def _validate_test(document, source, fs=None, sealed=True):
         for k in _DRIFT_ROWS:
             _matrix(source, [outs[k].get("C")], 1, nd, f"cart.drift.outputs[{k!r}].C")
             _matrix(source, [outs[k].get("D")], 1, 1, f"cart.drift.outputs[{k!r}].D")
+        if cart.get("force_loop") is not None:
+            _check_force_loop(source, cart["force_loop"], bfs)
     required = document.get("required_roles", [])
     if not isinstance(required, list):
         fail(source, "'required_roles' must be a list of compensator roles")
@@ -245,6 +272,9 @@ def _validate_test(document, source, fs=None, sealed=True):
     lim = document.get("limits", {})
     for key, value in lim.items():
         _num(source, value, f"limits.{key}", positive=True)
+    for key, value in document.get("uncertainty", {}).items():
+        if key != "sources":
+            _num(source, value, f"uncertainty.{key}", nonneg=True)
 
 
 class TestBundle:
@@ -326,7 +356,7 @@ class TestBundle:
 
 def test_bundle_document(fs, realization, configuration, *, numerical=None, parameters=None, delays=None,
                          compensators=None, cart=None, limits=None, detector=None, channels=None,
-                         required_roles=None, provenance=None):
+                         required_roles=None, provenance=None, uncertainty=None):
     """Build, seal and validate a whole-test bundle document.
 
     Parameters
@@ -345,6 +375,11 @@ def test_bundle_document(fs, realization, configuration, *, numerical=None, para
         Compensator roles the test refuses to run without.
     provenance : dict, optional
         Where everything came from.
+    uncertainty : dict, optional
+        What the identification reports of its own spread, for the pre-run
+        check (:func:`rths_runtime.loops.preflight.preflight`): numbers >= 0
+        (``accel_noise`` m/s^2 rms per sample, relative spreads) and their
+        ``sources``.
 
     Returns
     -------
@@ -356,7 +391,8 @@ def test_bundle_document(fs, realization, configuration, *, numerical=None, para
                 "parameters": parameters or {}, "delays": delays or {}, "compensators": compensators or {},
                 "limits": limits or {}, "channels": channels or {}, "provenance": provenance or {},
                 "required_roles": list(required_roles or [])}
-    for key, value in (("numerical", numerical), ("cart", cart), ("detector", detector)):
+    for key, value in (("numerical", numerical), ("cart", cart), ("detector", detector),
+                       ("uncertainty", uncertainty)):
         if value is not None:
             document[key] = value
     document = seal(plain_json(document, "<new test bundle>"))
@@ -379,7 +415,11 @@ def write_test_bundle(path, document):
     pathlib.Path
     """
     _validate_test(document, str(path))
-    Path(path).write_text(json.dumps(document, indent=1, sort_keys=True, allow_nan=False) + "\n", encoding="utf-8")
+    from rths_runtime.atomic import atomic_path
+
+    text = json.dumps(document, indent=1, sort_keys=True, allow_nan=False) + "\n"
+    with atomic_path(path) as tmp:  # a reader never sees half a bundle
+        Path(tmp).write_text(text, encoding="utf-8")
     return Path(path)
 
 

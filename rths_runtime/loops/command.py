@@ -47,8 +47,9 @@ from rths_runtime.errors import RuntimeFault
 __all__ = ["CommandError", "Command", "load_command", "read_npz", "COMMAND_CHANNELS", "START_TOLERANCE",
            "TIME_TOLERANCE"]
 
-#: Channels a command file may drive: the table, or a free cart relative to its floor (m).
-COMMAND_CHANNELS = ("table_cmd", "cart1_cmd", "cart2_cmd")
+#: Channels a command file may drive: the table, a free cart relative to its floor, or a servo-hydraulic
+#: actuator's desired displacement (m).
+COMMAND_CHANNELS = ("table_cmd", "cart1_cmd", "cart2_cmd", "act_cmd")
 #: m; a command must start within this of 0 (a step is a set-point trip).
 START_TOLERANCE = 1e-5
 #: Largest relative deviation of a time step from the mean step (as :mod:`rths_design.io` reads).
@@ -80,6 +81,9 @@ class Command:
         The cart ``cart_cmd`` drives.
     source : str, optional
         The file the command came from (error messages name it).
+    act_cmd : list of float, optional
+        Desired displacement of a servo-hydraulic actuator, m (a file with
+        ``act_cmd`` drives the actuator only: ``table_cmd`` is then zeros).
     """
 
     fs: float
@@ -88,6 +92,7 @@ class Command:
     cart_cmd: object = None
     cart: int = 1
     source: str | None = None
+    act_cmd: object = None
 
 
 def _fail(path, message):
@@ -175,7 +180,16 @@ def read_npz(path, names=None):
     path = os.fspath(path)
     try:
         with zipfile.ZipFile(path) as z:
-            entries = {i.filename[:-4]: i.filename for i in z.infolist() if i.filename.endswith(".npy")}
+            members = z.infolist()
+            # numpy writes .npy members only: another name is a damaged directory (a member lost unread)
+            odd = [i.filename for i in members if not i.filename.endswith(".npy")]
+            if odd:
+                _fail(path, f"member {odd[0]!r}: expected a .npy array (NAME.npy), found another name")
+            entries = {i.filename[:-4]: i.filename for i in members}
+            if len(entries) != len(members):
+                _fail(path, "two members of the same name (a damaged zip directory)")
+            for info in members:  # opening checks the member's own header against the directory (its name)
+                z.open(info).close()
             wanted = [n for n in entries if n not in _RESERVED] if names is None else list(names)
             arrays, fs, meta = {}, None, {}
             for name in [n for n in wanted if n in entries] + [n for n in ("t", "fs", "__meta__") if n in entries]:
@@ -223,15 +237,27 @@ def _rate(path, fs, t):
     return fs
 
 
-def _read_native(path):
+def _read_native(path, strict=False):
+    """Channels, rate, units and metadata of a run record; a damaged one replays its intact start only."""
+    import warnings
+
     try:
-        rec = _log.read_record(path)
+        rec = _log.read_record(path, strict=strict)
     except _log.RecordError as exc:
         raise CommandError(str(exc).splitlines()[0]) from None
-    return rec.channels, rec.fs, rec.units, rec.metadata
+    channels = rec.channels
+    if rec.damage:
+        keep = rec.damage[0]["first_sample"]  # a command is played from its start, without holes
+        if keep == 0:
+            _fail(path, f"{rec.damage_text().removeprefix(path + ': ')}; nothing intact before the first damage "
+                        f"to replay")
+        channels = {name: values[:keep] for name, values in channels.items()}
+        warnings.warn(f"{rec.damage_text()}; replaying its intact start, samples 0 to {keep} "
+                      f"({100 * keep / rec.written_samples:.1f} %)", _log.RecordDamageWarning, stacklevel=3)
+    return channels, rec.fs, rec.units, rec.metadata
 
 
-def load_command(path, fs=None):
+def load_command(path, fs=None, strict=False):
     """Read and check the command to play from an ``.npz`` record or an earlier run's record.
 
     Parameters
@@ -242,6 +268,10 @@ def load_command(path, fs=None):
         were what that run's loop commanded, not an excitation).
     fs : float, optional
         Rate the command must have, Hz (the bundle's); default: the file's.
+    strict : bool
+        Refuse a damaged run record; without it the record's intact start
+        (before its first damaged chunk) replays, with a
+        :class:`rths_runtime.log.RecordDamageWarning`.
 
     Returns
     -------
@@ -265,7 +295,7 @@ def load_command(path, fs=None):
     except OSError as exc:
         _fail(path, f"cannot read ({exc.strerror})")
     if native:
-        channels, rate, units, meta = _read_native(path)
+        channels, rate, units, meta = _read_native(path, strict)
         members = sorted(channels)
         carts = []
     else:
@@ -281,8 +311,13 @@ def load_command(path, fs=None):
     if len(carts) > 1:
         _fail(path, "has both cart1_cmd and cart2_cmd; one cart per run")
     names = (["table_cmd"] if "table_cmd" in channels else []) + [f"cart{c}_cmd" for c in carts]
+    if "act_cmd" in channels:
+        if names:
+            _fail(path, f"has act_cmd and {', '.join(names)}: an actuator command plays alone")
+        names = ["act_cmd"]
     if not names:
-        _fail(path, f"no {', '.join(COMMAND_CHANNELS)} channel to play (it has: {', '.join(members) or 'none'})")
+        _fail(path, f"no {', '.join(COMMAND_CHANNELS[:3])} channel (or {COMMAND_CHANNELS[3]} for a servo-hydraulic "
+                    f"actuator) to play (it has: {', '.join(members) or 'none'})")
     commands = {}
     for name in names:
         values = channels[name]
@@ -307,6 +342,8 @@ def load_command(path, fs=None):
     command = Command(rate, commands.get("table_cmd", [0.0] * n), source=path,
                       metadata={"command": {"path": path, "format": "rths-record" if native else "npz",
                                             "metadata": meta}})
+    if "act_cmd" in commands:
+        command.act_cmd = commands["act_cmd"]
     if carts:
         command.cart, command.cart_cmd = carts[0], commands[f"cart{carts[0]}_cmd"]
     return command

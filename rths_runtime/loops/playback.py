@@ -24,14 +24,31 @@ class PlaybackError(RuntimeFault, ValueError):
     """A playback input (command, rig spec) is invalid; the message names it."""
 
 
+def _twin_variation(spec, option):
+    """The ``variation=V`` option of a twin spec (0 without it); a :class:`PlaybackError` naming a bad one."""
+    if option is None:
+        return 0.0
+    key, _, value = option.partition("=")
+    try:
+        variation = float(value) if key == "variation" else None
+    except ValueError:
+        variation = None
+    if variation is None or not math.isfinite(variation) or variation < 0:
+        raise PlaybackError(f"rig spec {spec!r}: the twin's option must be 'variation=V' with V >= 0 "
+                            f"(a unit of the twin; its seed is the run's --seed), got {option!r}")
+    return variation
+
+
 def open_rig(spec, fs=_rig.DEFAULT_RATE, seed=0, paced=False, **rig_kwargs):
     """Make a card and a :class:`~rths_runtime.rig.Rig` from a short spec.
 
     Parameters
     ----------
     spec : str
-        ``"twin[:CONFIG]"`` (the simulated twin, default configuration
-        ``full``) or ``"quanser[:CONFIG[:ID]]"`` (a Q8-USB through the Quanser
+        ``"twin[:CONFIG[:variation=V]]"`` (the simulated twin, default
+        configuration ``full``; ``variation=V`` makes it another unit,
+        ``TwinCard(variation=V, seed=seed)``: the same seed is the same unit in
+        every configuration) or ``"quanser[:CONFIG[:ID]]"`` (a Q8-USB through the Quanser
         SDK, default ``full`` and card ``"0"``).  CONFIG is one of
         ``rig.CONFIGURATIONS``.
     fs : float
@@ -57,10 +74,11 @@ def open_rig(spec, fs=_rig.DEFAULT_RATE, seed=0, paced=False, **rig_kwargs):
     config = parts[1] if len(parts) > 1 and parts[1] else "full"
     if config not in _rig.CONFIGURATIONS:
         raise PlaybackError(f"rig spec {spec!r}: configuration must be one of {', '.join(_rig.CONFIGURATIONS)}")
-    if kind == "twin" and len(parts) <= 2:
+    if kind == "twin" and len(parts) <= 3:
+        variation = _twin_variation(spec, parts[2] if len(parts) > 2 else None)
         from rths_runtime.twin.card import TwinCard  # numpy: only when the twin is asked for
 
-        card = TwinCard(config=config, fs=fs, seed=seed, paced=paced)
+        card = TwinCard(config=config, fs=fs, seed=seed, paced=paced, variation=variation)
     elif kind == "quanser" and len(parts) <= 3:
         from rths_runtime.card import QuanserCard
 

@@ -7,7 +7,24 @@ the table's lag previewed (:func:`playback_command`), the reference
 structure's response to the ground motion (:func:`simulate_reference`: the
 instability detector's yardstick and the cart stroke a Realization 2 test
 will need) and the checks that refuse a motion before anything moves
-(:func:`check_feasible`, :func:`check_test_feasible`).
+(:func:`check_feasible` for a table command, :func:`preflight` and
+:func:`check_test_feasible` for a whole test).
+
+The whole-test preflight is never optimistic by construction: every limited
+quantity (table stroke, velocity and acceleration of the table command, the
+measured table and floor accelerations, and in Realization 2 the cart's
+stroke and voltage) is predicted as ``(1 + r) P + B``: ``P`` the peak of the
+loop's own computation on the identified reference response (the runtime's
+step run offline), ``r`` the relative spreads the identification reports
+(sensor gain, drive parameters, the response itself) and ``B`` the part that
+does not scale with the motion: the accelerometer bias left after the
+settle (``CONFIDENCE`` standard deviations of the settle's average) through
+the loop, and the Coulomb-friction mismatch.  A motion is accepted when each
+prediction stays below ``1 - PREFLIGHT_MARGIN`` of its limit; because ``P``
+is linear in the motion, the largest scale that passes follows exactly.
+The numbers the identification reports are the bundle's ``uncertainty``
+object (``docs/rths-loops.md``); what it lacks takes the stated defaults of
+:data:`UNCERTAINTY_DEFAULTS`, and the printed table says which.
 """
 
 from __future__ import annotations
@@ -16,10 +33,38 @@ import math
 
 from rths_runtime import rig as _rig
 from rths_runtime.dsp.statespace import DiscreteModel, row_value
+from rths_runtime.dsp.sos import SosFilter
 from rths_runtime.errors import TestError
 
+from .exceedance import largest_scale_with_probability, level_with_probability, run_peak_factor
+
+from .realization2 import Realization2Step
+
 __all__ = ["ground_from_displacement", "playback_command", "check_feasible", "simulate_reference",
-           "check_test_feasible"]
+           "check_test_feasible", "preflight", "Preflight", "run_peak_factor", "PREFLIGHT_MARGIN", "CONFIDENCE",
+           "UNCERTAINTY_DEFAULTS", "R2_SETTLE", "TABLE_ACC_SPREAD"]
+
+#: Every predicted peak must stay below ``1 - PREFLIGHT_MARGIN`` of its limit.
+PREFLIGHT_MARGIN = 0.1
+#: Standard deviations of the bias left after the settle that the preflight covers (99.7 % for a Gaussian
+#: average).
+CONFIDENCE = 3.0
+#: s of accelerometer-bias averaging at start for Realization 2 (``open_test_rig``'s default).  The default
+#: drift filter (three zeros at 0) turns a bias ``b`` of the floor-1 accelerometer into a cart transient of at
+#: most ``5.5 b (m2 + dm) / (m_AMD w^2)``, about 17 m per m/s^2 at 0.2 Hz, and no lasting offset: the twin's
+#: 0.02 m/s^2 noise averaged for 30 s leaves 0.11 mm/s^2 rms, 2.0 mm of cart at one standard deviation (the
+#: former fourth-order filter at 0.1 Hz: 8.6 mm, permanent).
+R2_SETTLE = 30.0
+#: Relative spread of the measured table acceleration over the command's: the table servo's response to the
+#: payload's reaction is not modelled (the twin measured up to 1.6 times the command's peak in Realization 2).
+TABLE_ACC_SPREAD = 1.0
+#: What the preflight assumes when a bundle's ``uncertainty`` does not say (relative spreads are
+#: fractions; ``accel_noise`` is the measured accelerometer's noise, m/s^2 rms per sample, 1.5 times the
+#: twin's).  ``response``: how far the hybrid test's peaks may depart from the identified reference's
+#: (Realization 2's accuracy target, 10 %), ``sensor_gain``: the accelerometer calibration, ``drive_alpha``,
+#: ``drive_beta``, ``drive_coulomb``: the identified cart drive's force per volt, damping and friction.
+UNCERTAINTY_DEFAULTS = {"accel_noise": 0.03, "response": 0.10, "sensor_gain": 0.03, "drive_alpha": 0.05,
+                        "drive_beta": 0.05, "drive_coulomb": 0.2}
 
 
 def ground_from_displacement(xg, fs, lag=0.0, lead=0.0):
@@ -192,8 +237,318 @@ def simulate_reference(bundle, ag):
     return out
 
 
-def check_test_feasible(bundle, xg, limits=None):
-    """Pre-run check of a whole test: the table command and what the numerical part will add.
+
+class Preflight:
+    """The whole-test preflight's verdict: predicted peaks against the limits, the largest scale that passes.
+
+    Attributes
+    ----------
+    rows : list of dict
+        One per limited quantity: ``name``, ``unit``, ``nominal`` (peak of
+        the loop's computation on the reference response), ``spread``
+        (relative, ``r``), ``fixed`` (the part that does not scale, ``B``),
+        ``predicted`` (``(1 + r) nominal + fixed``), ``limit``, ``allowed``
+        (``(1 - margin) limit``) and ``max_scale`` (the factor on this
+        motion at which ``predicted`` reaches ``allowed``).
+    max_scale : float
+        The smallest ``max_scale`` of the rows (inf when nothing moves).
+    binding : str
+        The row that sets it.
+    accepted : bool
+        ``max_scale >= 1``.
+    margin, confidence : float
+        :data:`PREFLIGHT_MARGIN` and :data:`CONFIDENCE` used.
+    uncertainty : dict
+        The spreads used, and ``assumed`` (the names taken from
+        :data:`UNCERTAINTY_DEFAULTS`).
+    reference : dict or None
+        :func:`simulate_reference` (None for playback).
+    settle : float
+        s of bias averaging the bias term assumed.
+    """
+
+    def __init__(self, rows, margin, confidence, uncertainty, reference, settle):
+        self.rows = rows
+        self.margin = margin
+        self.confidence = confidence
+        self.uncertainty = uncertainty
+        self.reference = reference
+        self.settle = settle
+        worst = min(rows, key=lambda r: r["max_scale"])
+        self.max_scale = worst["max_scale"]
+        self.binding = worst["name"]
+        self.accepted = self.max_scale >= 1.0
+
+    def row(self, name):
+        """The row of quantity ``name`` (KeyError when absent)."""
+        for r in self.rows:
+            if r["name"] == name:
+                return r
+        raise KeyError(name)
+
+    def as_dict(self):
+        """Plain-JSON form (no reference simulation)."""
+        return {"accepted": self.accepted, "max_scale": self.max_scale, "binding": self.binding,
+                "margin": self.margin, "confidence": self.confidence, "settle": self.settle,
+                "uncertainty": dict(self.uncertainty), "rows": [dict(r) for r in self.rows]}
+
+    def text(self):
+        """The table ``rths run`` prints: each predicted peak against its limit, and the verdict."""
+        lines = [f"preflight: predicted peaks with the identification's uncertainty ({self.confidence:g} sigma "
+                 f"of the bias left after {self.settle:g} s of settle) against the limits less "
+                 f"{100 * self.margin:g} %"]
+        for r in self.rows:
+            k = 1e3 if r["unit"] == "m" else 1.0
+            unit = "mm" if r["unit"] == "m" else r["unit"]
+            lines.append(f"  {r['name']:<18} {k * r['predicted']:9.4g} {unit:<6} (nominal {k * r['nominal']:.4g}, "
+                         f"+{100 * r['spread']:.0f} %, +{k * r['fixed']:.3g})  allowed {k * r['allowed']:.4g} of "
+                         f"{k * r['limit']:.4g}  largest scale x{r['max_scale']:.3g}")
+        assumed = self.uncertainty.get("assumed") or []
+        if assumed:
+            lines.append(f"  stated, not identified: {', '.join(assumed)} (rths_runtime.loops.preflight."
+                         f"UNCERTAINTY_DEFAULTS)")
+        verdict = "accepted" if self.accepted else "REFUSED"
+        lines.append(f"  {verdict}: the largest scale that passes is {self.max_scale:.3g} times this motion "
+                     f"(binding: {self.binding})")
+        return "\n".join(lines)
+
+    def message(self):
+        """One line for a refusal: the binding prediction against its limit and the largest passing scale."""
+        r = self.row(self.binding)
+        k, unit = (1e3, "mm") if r["unit"] == "m" else (1.0, r["unit"])
+        return (f"motion: the {r['name'].replace('_', ' ')} would reach {k * r['predicted']:.4g} {unit} (predicted "
+                f"with the identification's uncertainty) against the {k * r['allowed']:.4g} {unit} allowed "
+                f"({100 * (1 - self.margin):g} % of its {k * r['limit']:.4g} {unit} limit); the largest scale "
+                f"that passes is {self.max_scale:.3g} times this one")
+
+
+def _uncertainty(bundle):
+    """The spreads the preflight uses: the bundle's ``uncertainty`` over :data:`UNCERTAINTY_DEFAULTS`."""
+    given = bundle.document.get("uncertainty") or {}
+    out = {}
+    assumed = []
+    for key, default in UNCERTAINTY_DEFAULTS.items():
+        value = given.get(key)
+        if isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and value >= 0:
+            out[key] = float(value)
+        else:
+            out[key] = default
+            assumed.append(key)
+    out["assumed"] = assumed
+    return out
+
+
+def _peak(seq):
+    return max((abs(v) for v in seq), default=0.0)
+
+
+def _row(name, unit, nominal, spread, fixed, limit, margin):
+    allowed = (1.0 - margin) * limit
+    scaled = (1.0 + spread) * nominal
+    if allowed <= fixed:
+        max_scale = 0.0
+    elif scaled <= 0.0:
+        max_scale = math.inf
+    else:
+        max_scale = (allowed - fixed) / scaled
+    return {"name": name, "unit": unit, "nominal": nominal, "spread": spread, "fixed": fixed,
+            "predicted": scaled + fixed, "limit": limit, "allowed": allowed, "max_scale": max_scale}
+
+
+def _second_order(m, c, k, force, fs):
+    """Response ``e`` and ``e'`` of ``m e'' + c e' + k e = force`` (one force per sample, held over it).
+
+    Semi-implicit Euler on four sub-steps a sample: the cart loop's poles are a few Hz at most, far below
+    the 4 kHz sub-step rate.
+    """
+    sub = 4
+    h = 1.0 / (fs * sub)
+    e = v = 0.0
+    out_e, out_v = [0.0] * len(force), [0.0] * len(force)
+    for i, f in enumerate(force):
+        for _ in range(sub):
+            v += h * (f - c * v - k * e) / m
+            e += h * v
+        out_e[i] = e
+        out_v[i] = v
+    return out_e, out_v
+
+
+def _r2_loop(bundle, a1):
+    """The Realization 2 step run offline on a floor-1 acceleration: cart reference, velocity, force, volts.
+
+    The cart is taken to follow its reference and to apply the force the step expects (the force loop's
+    correction then stays at zero): what is left of a real cart is the drive's error, bounded apart.
+    """
+    step = Realization2Step(bundle)
+    n = len(a1)
+    x, v, force, volts = [0.0] * n, [0.0] * n, [0.0] * n, [0.0] * n
+    m = float(bundle.parameters["m_amd"])
+    x_prev = v_prev = a_prev = 0.0
+    for k, a in enumerate(a1):
+        step.step(a, v_prev, x_prev, a_prev)
+        x_prev, v_prev = step.x_ref, step.v_rel
+        a_prev = getattr(step, "f_expected", step.force) / m
+        x[k], v[k], force[k], volts[k] = step.x_ref, step.v_rel, step.force, step.volts
+    return x, v, force, volts
+
+
+def preflight(bundle, xg, limits=None, settle=None, margin=PREFLIGHT_MARGIN, confidence=CONFIDENCE):
+    """Predict a whole test's peaks with the identification's uncertainty, against every limit it can trip.
+
+    Parameters
+    ----------
+    bundle : TestBundle
+        The test (Realization 0, 1 or 2).
+    xg : sequence of float
+        Ground (table) displacement command, m, at ``bundle.fs``.
+    limits : rths_runtime.rig.TripLimits, optional
+        The rig's interlock limits (default :class:`~rths_runtime.rig.TripLimits`
+        with the bundle's ``limits.cart_stroke``).
+    settle : float, optional
+        s of accelerometer-bias averaging the run will use (default
+        :data:`R2_SETTLE` for Realization 2, the rig's ``SETTLE_TIME``
+        otherwise).
+    margin : float
+        Fraction of each limit kept free (:data:`PREFLIGHT_MARGIN`).
+    confidence : float
+        Standard deviations of the residual bias covered (:data:`CONFIDENCE`).
+
+    Returns
+    -------
+    Preflight
+        Rows ``table_stroke``, ``table_velocity``, ``table_acceleration``,
+        ``table_acc`` (measured), the measured floor's ``floorN_acc`` and,
+        in Realization 2, ``cart_stroke`` and ``cart_voltage``.
+
+    Raises
+    ------
+    TestError
+        An empty or non-finite command.
+    """
+    lim = limits or _rig.TripLimits()
+    fs = bundle.fs
+    x = [float(v) for v in xg]
+    if not x:
+        raise TestError("motion: the table command is empty")
+    for k, v in enumerate(x):
+        if not math.isfinite(v):
+            raise TestError(f"motion: sample {k} is not finite ({v!r})")
+    r = bundle.realization
+    if settle is None:
+        settle = R2_SETTLE if r == 2 else _rig.SETTLE_TIME
+    unc = _uncertainty(bundle)
+    resp = unc["response"] + unc["sensor_gain"]
+    stroke = min(float(bundle.limits.get("table_stroke", lim.table_stroke)), lim.table_stroke)
+    ag = ground_from_displacement(x, fs)[0]
+    ref = simulate_reference(bundle, ag) if r else None
+    # a measured acceleration carries its white noise: its largest sample over the run (Gaussian extreme)
+    noise_peak = unc["accel_noise"] * math.sqrt(2.0 * math.log(max(2.0, len(x) / math.erfc(confidence / math.sqrt(2.0)))))
+    table = bundle.make_filter("table")
+    if r == 1:
+        cmd = [a + b for a, b in zip(x, ref["x"])]
+        table_spread = resp
+    else:
+        cmd = table.run(x) if table is not None else x
+        table_spread = 0.0
+    vel = [(cmd[k] - cmd[k - 1]) * fs for k in range(1, len(cmd))]
+    acc = [(vel[k] - vel[k - 1]) * fs for k in range(1, len(vel))]
+    # the stroke interlock watches the measured position too: the servo overshoots its reference by its spec
+    rows = [_row("table_stroke", "m", _peak(cmd), table_spread + _rig.TABLE_OVERSHOOT, 0.0, stroke, margin),
+            _row("table_velocity", "m/s", _peak(vel), table_spread, 0.0, lim.table_ref_vel, margin),
+            _row("table_acceleration", "m/s^2", _peak(acc), table_spread, 0.0, lim.table_ref_acc, margin),
+            _row("table_acc", "m/s^2", _peak(ag), TABLE_ACC_SPREAD, noise_peak, lim.table_acc, margin)]
+    if r == 1:
+        # floor 2 is measured: the reference's absolute top-floor acceleration is not a row; floor 1 is numerical
+        pass
+    if r == 2:
+        rows.append(_row("floor1_acc", "m/s^2", _peak(ref["a1"]), resp, noise_peak, lim.floor_acc, margin))
+        rows += _r2_rows(bundle, ref, unc, lim, settle, margin, confidence)
+    return Preflight(rows, margin, confidence, unc, ref, float(settle))
+
+
+def _r2_rows(bundle, ref, unc, lim, settle, margin, confidence):
+    """Cart stroke and voltage of Realization 2: the loop on the reference, the drive's error, the bias."""
+    fs = bundle.fs
+    cart = bundle.cart
+    m = float(bundle.parameters["m_amd"])
+    alpha, beta, coulomb = float(cart["force_per_volt"]), float(cart["damping"]), float(cart["coulomb"])
+    kp, kd = float(cart["cart_kp"]), float(cart["cart_kd"])
+    x, v, _, volts = _r2_loop(bundle, ref["a1"])
+    # the drive's error force (alpha/alpha_hat - 1) alpha_hat V_ff + (beta_hat - beta) v, through the cart loop
+    ff = [alpha * u for u in volts]
+    e_a, ev_a = _second_order(m, beta + alpha * kd, alpha * kp, ff, fs)
+    e_b, ev_b = _second_order(m, beta + alpha * kd, alpha * kp, v, fs)
+    # the friction mismatch: drive_coulomb * F_c against the motion's sign pattern (it does not scale)
+    vs = float(cart.get("v_smooth") or 1e-3)
+    e_c, ev_c = _second_order(m, beta + alpha * kd, alpha * kp,
+                              [unc["drive_coulomb"] * coulomb * math.tanh(w / vs) for w in v], fs)
+    drive = unc["drive_alpha"] * _peak(e_a) + unc["drive_beta"] * beta * _peak(e_b)
+    drive_v = unc["drive_alpha"] * _peak(ev_a) + unc["drive_beta"] * beta * _peak(ev_b)
+    # the accelerometer's noise: the bias left after the settle (sigma_n / sqrt(settle fs), a step through the
+    # loop's computation) and the run's own noise (white, sigma_n per sample, through the loop's impulse
+    # response); the loop's washout turns both into a slow wander of the cart, independent of the motion
+    n = len(x)
+    sigma_n = unc["accel_noise"]
+    sigma_b = sigma_n / math.sqrt(max(1.0, settle * fs))
+    xb, vb, fb, _ = _r2_loop(bundle, [1.0] * n)
+    xi, vi, fi, _ = _r2_loop(bundle, [fs / fs] + [0.0] * (n - 1))
+    vb_lin = [(f + beta * w) / alpha for f, w in zip(fb, vb)]
+    vi_lin = [(f + beta * w) / alpha for f, w in zip(fi, vi)]
+    k_v = run_peak_factor(vi_lin, fs, n / fs, confidence)
+    bias_v = k_v * math.hypot(sigma_b * _peak(vb_lin), sigma_n * math.sqrt(sum(h * h for h in vi_lin)))
+    cart_stroke = min(float(bundle.limits.get("cart_stroke", lim.cart_stroke)), lim.cart_stroke)
+    px = _peak(x)
+    fric_x, fric_v = _peak(e_c), _peak(ev_c)
+    rows = [_cart_stroke_row(x, xi, _peak(xb) * sigma_b, sigma_n, unc["response"] + unc["sensor_gain"], drive,
+                             fric_x, cart_stroke, fs, margin, confidence)]
+    lin = [u - coulomb * math.tanh(w / vs) / alpha for u, w in zip(volts, v)]
+    pv = _peak(lin)
+    pd = kp * drive + kd * drive_v
+    rows.append(_row("cart_voltage", "V", pv + pd, _share(unc["response"] + unc["sensor_gain"], pv, pd),
+                     coulomb / alpha + bias_v + kp * fric_x + kd * fric_v, lim.cart_voltage, margin))
+    return rows
+
+
+def _cart_stroke_row(x, xi, bias_rms, sigma_n, spread, drive, fric, stroke, fs, margin, confidence):
+    """The cart stroke: the loop's trajectory with its spreads, and the wander crossing the limit around it.
+
+    The wander (the run's noise through the loop, impulse response ``xi``, and the bias left after the settle,
+    ``bias_rms`` through the loop's step response) is Gaussian of rms ``hypot(bias_rms, sigma_n |xi|)``; the
+    trajectory ``(1 + spread) |x(t)| + drive`` (the drive's error bound at every sample) and the friction
+    bound ``fric``; the stroke is predicted as the level crossed with the probability of ``confidence``
+    standard deviations (:mod:`~rths_runtime.loops.exceedance`: crossings of the moving barrier, not the
+    wander's run extreme added to the motion's peak).  Values taken every ``fs / 250`` samples (the largest
+    in each stretch: the trajectory's content is below 10 Hz).
+    """
+    s0 = sum(h * h for h in xi)
+    s1 = sum((xi[k] - xi[k - 1]) ** 2 for k in range(1, len(xi))) * fs * fs
+    sigma = math.hypot(bias_rms, sigma_n * math.sqrt(s0))
+    sigma_dot = sigma * math.sqrt(s1 / s0) if s0 > 0 else 0.0
+    stride = max(1, int(fs / 250.0))
+    path = []
+    for i in range(0, len(x), stride):
+        v = max(x[i:i + stride], key=abs)
+        path.append((1.0 + spread) * v + math.copysign(drive, v))
+    dt = stride / fs
+    p = math.erfc(confidence / math.sqrt(2.0))
+    nominal = _peak(x) + drive
+    spread_all = _share(spread, _peak(x), drive)
+    level = level_with_probability(path, dt, sigma, sigma_dot, p) + fric
+    row = _row("cart_stroke", "m", nominal, spread_all, level - (1.0 + spread_all) * nominal, stroke, margin)
+    row["max_scale"] = largest_scale_with_probability(path, dt, row["allowed"], fric, sigma, sigma_dot, p)
+    row["wander_rms"] = sigma
+    return row
+
+
+def _share(spread, main, extra):
+    """The spread of ``main`` carried over ``main + extra`` (``extra`` already a bound)."""
+    total = main + extra
+    return spread * main / total if total > 0 else spread
+
+
+def check_test_feasible(bundle, xg, limits=None, settle=None):
+    """Pre-run check of a whole test (:func:`preflight`): refuse a motion whose predicted peaks leave a limit.
 
     Parameters
     ----------
@@ -203,43 +558,34 @@ def check_test_feasible(bundle, xg, limits=None):
         Ground displacement command, m.
     limits : rths_runtime.rig.TripLimits, optional
         Rig limits.
+    settle : float, optional
+        s of bias averaging the run uses (see :func:`preflight`).
 
     Returns
     -------
     dict
-        ``peaks`` of the table command (:func:`check_feasible`), the
-        ``reference`` simulation (:func:`simulate_reference`, None for
-        playback) and the predicted ``table_peak`` (R1, m) or ``cart_peak``
-        (R2, m).
+        ``peaks`` of the table command (stroke, velocity, acceleration),
+        the ``reference`` simulation (:func:`simulate_reference`, None for
+        playback), the predicted ``table_peak`` (R1, m) or ``cart_peak``
+        (R2, m) and the ``preflight`` (:class:`Preflight`).
 
     Raises
     ------
     TestError
-        When the ground command, the table's total motion (R1: ``x_g + x1``)
-        or the cart's stroke (R2) would exceed a limit; the message gives the
-        largest scale that fits.
+        When a predicted peak exceeds its allowed value; the message names
+        it against its limit and gives the largest scale that passes.
     """
-    lim = limits or _rig.TripLimits()
-    peaks = check_feasible(xg, bundle.fs, lim)
-    out = {"peaks": peaks, "reference": None}
     if bundle.realization == 0:
-        return out
-    ag = ground_from_displacement(xg, bundle.fs)[0]
-    ref = simulate_reference(bundle, ag)
-    out["reference"] = ref
-    margin = 0.005
+        peaks = check_feasible(xg, bundle.fs, limits or _rig.TripLimits())
+        return {"peaks": peaks, "reference": None, "preflight": None}
+    plan = preflight(bundle, xg, limits, settle)
+    if not plan.accepted:
+        raise TestError(plan.message())
+    out = {"peaks": {"stroke": plan.row("table_stroke")["nominal"], "velocity": plan.row("table_velocity")["nominal"],
+                     "acceleration": plan.row("table_acceleration")["nominal"]},
+           "reference": plan.reference, "preflight": plan}
     if bundle.realization == 1:
-        peak = max(abs(a + b) for a, b in zip(xg, ref["x"]))
-        cap = float(bundle.limits.get("table_stroke", lim.table_stroke)) - margin
-        out["table_peak"] = peak
-        if peak > cap:
-            raise TestError(f"motion: the table would move x_g + x1 up to {1e3 * peak:.1f} mm, beyond the "
-                            f"{1e3 * cap:.1f} mm it may use; the scale must be at most {cap / peak:.3g} times this one")
+        out["table_peak"] = plan.row("table_stroke")["predicted"]
     else:
-        peak = max(abs(v) for v in ref["cart"])
-        cap = float(bundle.limits.get("cart_stroke", lim.cart_stroke)) - margin
-        out["cart_peak"] = peak
-        if peak > cap:
-            raise TestError(f"motion: the cart would need {1e3 * peak:.1f} mm of stroke, beyond the "
-                            f"{1e3 * cap:.1f} mm it may use; the scale must be at most {cap / peak:.3g} times this one")
+        out["cart_peak"] = plan.row("cart_stroke")["predicted"]
     return out

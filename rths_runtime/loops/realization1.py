@@ -35,8 +35,9 @@ class Realization1Step:
 
     Notes
     -----
-    Per sample (``step``): ``a2c = K_s(a2)`` (sensor compensator, identity
-    if none), ``V_s = m2 a2c``; the model input is ``[xg''(t_k - tau_s),
+    Per sample (``step``): ``a2c = K_s(a2 / g)`` (``g`` the accelerometer's
+    identified sensitivity ``parameters.sensor_gain``, 1 if absent; ``K_s`` the
+    sensor compensator, identity if none), ``V_s = m2 a2c``; the model input is ``[xg''(t_k - tau_s),
     V_s]``; after the update the table reference is ``x_g(t_k + tau_a) +
     x1(t_k + tau_a)``, the latter predicted by the model (row ``x_cmd``), then
     the table compensator ``K_t`` if the bundle has one.  Attributes after a
@@ -44,7 +45,7 @@ class Realization1Step:
     (absolute, at ``t_k``), ``Vs``, ``a2c``, ``ref``, ``energy`` (J).
     """
 
-    __slots__ = ("model", "m2", "m1", "k1", "sensor", "table", "x1", "v1", "a1", "Vs", "a2c", "ref", "energy",
+    __slots__ = ("model", "m2", "m1", "k1", "inv_gain", "sensor", "table", "x1", "v1", "a1", "Vs", "a2c", "ref", "energy",
                  "acc_ff", "_x_cmd", "_xdd_cmd", "_a1", "_x", "_v")
 
     def __init__(self, bundle):
@@ -54,6 +55,8 @@ class Realization1Step:
         self.m2 = float(bundle.parameters["m2"])
         self.m1 = float(bundle.parameters["m1"])
         self.k1 = float(bundle.document["numerical"]["stories"]["stiffness"][0])
+        # the floor-2 accelerometer's identified sensitivity (1: nominal)
+        self.inv_gain = 1.0 / float(bundle.parameters.get("sensor_gain", 1.0))
         self.sensor = bundle.make_filter("floor2_acc")
         self.table = bundle.make_filter("table")
         self.acc_ff = float(bundle.parameters.get("table_acc_ff", 0.0))
@@ -84,6 +87,7 @@ class Realization1Step:
         float
             Table position reference, m.
         """
+        a2 = a2 * self.inv_gain
         a2c = self.sensor.step(a2) if self.sensor is not None else a2
         vs = self.m2 * a2c
         model = self.model

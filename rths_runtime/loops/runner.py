@@ -60,7 +60,8 @@ def status_line(t, peaks, overruns, extra=""):
     peaks : dict
         Absolute peaks so far (SI): ``table_pos`` (shown in mm), ``cartN_pos``
         (mm, when non-zero) and the ``*_acc`` accelerations (m/s^2, when
-        non-zero).
+        non-zero); on a servo-hydraulic actuator ``act_pos`` (mm) and
+        ``act_force`` (N).
     overruns : int
         Deadline overruns so far.
     extra : str
@@ -70,6 +71,9 @@ def status_line(t, peaks, overruns, extra=""):
     -------
     str
     """
+    if "act_pos" in peaks:  # a servo-hydraulic actuator: stroke and force
+        return (f"t {t:7.2f} s | stroke {1e3 * peaks['act_pos']:6.2f} mm | force {peaks.get('act_force', 0.0):7.0f} N "
+                f"| overruns {overruns}{extra}")
     acc = " ".join(f"{k.split('_')[0]} {v:.2f}" for k, v in peaks.items() if k.endswith("_acc") and v > 0.0)
     carts = " ".join(f"{k.split('_')[0]} {1e3 * v:.1f} mm" for k, v in peaks.items() if k.startswith("cart") and v > 0)
     return (f"t {t:7.2f} s | stroke {1e3 * peaks.get('table_pos', 0.0):6.2f} mm{' | ' + carts if carts else ''} "
@@ -203,8 +207,7 @@ def run_loop(rig, step, n, *, section, recorder=None, metadata=None, status=None
     """
     if recorder is not None:
         _attach_record(rig, step, recorder, metadata)
-    measured = ["table_pos", "table_acc"] + [f"floor{f}_acc" for f in rig.floors] + \
-               [f"cart{c}_pos" for c in rig.cart_encoders]
+    measured = list(rig.peak_channels)
     names = measured + [name for name, _ in step.peaks]
     measured_values = _getter(measured)
     computed_values = _getter([attr for _, attr in step.peaks])

@@ -19,18 +19,12 @@ from rths_runtime.dsp.detector import InstabilityDetector
 from rths_runtime.errors import TestError
 
 from .playback import PlaybackStep, open_rig
-from .preflight import check_test_feasible, ground_from_displacement
+from .preflight import R2_SETTLE, check_test_feasible, ground_from_displacement
 from .realization1 import Realization1Step
 from .realization2 import Realization2Step
 from .runner import run_loop
 
 __all__ = ["R2_SETTLE", "open_test_rig", "run_test"]
-
-#: s of accelerometer-bias averaging at start for Realization 2 (:func:`open_test_rig`'s default).  The
-#: cart's drift filter turns a bias ``b`` of the floor-1 accelerometer into a cart offset of about
-#: ``6 b (m2 + dm) / (m_AMD w^2)``; with the 0.1 Hz default washout the rig's usual 0.5 s average (noise
-#: 0.02 m/s^2 per sample) leaves enough bias to push the cart past its stroke, 2 s leaves about 0.3 mm/s^2.
-R2_SETTLE = 2.0
 
 
 def open_test_rig(spec, bundle, seed=0, paced=False, **rig_kwargs):
@@ -140,7 +134,8 @@ class _Realization2Loop:
                 ("num_a2", "step.a2", "m/s^2"), ("num_Vs", "step.Vs", "N"), ("num_force", "step.force", "N"),
                 ("num_arel", "step.a_rel", "m/s^2"), ("num_vrel", "step.v_rel", "m/s"),
                 ("num_xref", "step.x_ref", "m"), ("num_volts", "step.volts", "V"),
-                ("num_energy", "step.energy", "J"))
+                ("num_energy", "step.energy", "J"), ("num_fcmd", "step.f_cmd", "N"),
+                ("num_fcorr", "step.f_corr", "N"), ("num_fmeas", "step.f_meas", "N"))
     #: the numerical floor 2's absolute acceleration is reported as the floor's peak
     peaks = (("floor2_acc", "step.a2"),)
 
@@ -156,7 +151,7 @@ class _Realization2Loop:
 
     def sample(self, k, s):
         """Table, cart-1 reference and feed-forward of sample ``k`` from the rig's reading ``s``."""
-        x_ref, volts = self.step.step(s.floor1_acc, s.cart1_vel)
+        x_ref, volts = self.step.step(s.floor1_acc, s.cart1_vel, s.cart1_pos, s.cart1_acc)
         ref = self.x[k] if self.table is None else self.table.step(self.x[k])
         return ref, x_ref, 0.0, volts
 
@@ -206,7 +201,7 @@ def run_test(rig, bundle, xg, recorder=None, status=None, raise_on_trip=False, r
         x = [float(v) for v in xg]
     except (TypeError, ValueError) as exc:
         raise TestError(f"motion: the table command must be numbers (m): {exc}") from exc
-    plan = check_test_feasible(bundle, x, rig.limits)
+    plan = check_test_feasible(bundle, x, rig.limits, settle=rig.settle)
     if abs(x[0]) > 1e-5:
         raise TestError(f"motion: the table command starts at {1e3 * x[0]:.3g} mm; it must start at rest at 0")
     r = bundle.realization
@@ -219,8 +214,11 @@ def run_test(rig, bundle, xg, recorder=None, status=None, raise_on_trip=False, r
     meta = {"test": {"bundle": bundle.source, "realization": r, "bundle_sha256": bundle.document["sha256"],
                      "delays": bundle.delays, "parameters": bundle.parameters, "num_time_lag": _num_time_lag(bundle),
                      "provenance": bundle.provenance}}
+    if plan.get("preflight") is not None:
+        meta["preflight"] = plan["preflight"].as_dict()
     meta.update(metadata or {})
     return run_loop(rig, step, len(x), section="test", recorder=recorder, metadata=meta, status=status,
                     raise_on_trip=raise_on_trip, realtime=realtime, detector=detector,
                     reference_energy=plan["reference"]["energy"] if r else None,
-                    summary={"realization": r, "detector_rate": None})
+                    summary={"realization": r, "detector_rate": None,
+                             "preflight": plan["preflight"].as_dict() if plan.get("preflight") else None})

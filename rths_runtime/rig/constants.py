@@ -13,6 +13,7 @@ import math
 __all__ = [
     "G", "CONFIGURATIONS", "DEFAULT_RATE", "WATCHDOG_TIMEOUT",
     "ENC_TABLE", "ENC_CART1", "ENC_CART2", "AI_TABLE_ACC", "AI_FLOOR1_ACC", "AI_FLOOR2_ACC",
+    "AI_CART1_ACC", "AI_CART2_ACC", "CART_ACCEL_SENS", "CART_ACCEL_RANGE",
     "AO_TABLE", "AO_CART1", "AO_CART2", "DO_AMP_ENABLE",
     "DI_HOME", "DI_LIMIT_LEFT", "DI_LIMIT_RIGHT", "DI_AMP_FAULT", "AO_RANGE_V", "AI_RANGE_V",
     "ADC_BITS", "DAC_BITS",
@@ -33,6 +34,9 @@ G = 9.80665  # standard gravity, m/s^2
 # --- channel map (Quanser's model for the Q8-USB) ---------------------------
 ENC_TABLE, ENC_CART1, ENC_CART2 = 0, 1, 2
 AI_TABLE_ACC, AI_FLOOR1_ACC, AI_FLOOR2_ACC = 0, 1, 2
+#: The accelerometers on the carts (the inertial shaker's sensor of the paper's Realization 2) on the
+#: Q8-USB's first free analog inputs: each reads its cart's absolute acceleration.
+AI_CART1_ACC, AI_CART2_ACC = 3, 4
 AO_TABLE, AO_CART1, AO_CART2 = 0, 1, 2
 DO_AMP_ENABLE = 1
 DI_HOME, DI_LIMIT_LEFT, DI_LIMIT_RIGHT, DI_AMP_FAULT = 0, 1, 2, 3
@@ -69,6 +73,8 @@ CART_AMP_GAIN = 1.0  # V/V (VoltPAQ)
 CART_AMP_LIMIT_V = 10.0  # V
 FLOOR_ACCEL_SENS = 1.0 / G  # V per m/s^2 (floor accelerometers read 1 g/V)
 FLOOR_ACCEL_RANGE = 5.0 * G  # m/s^2
+CART_ACCEL_SENS = 1.0 / G  # V per m/s^2: the carts carry the floors' sensor type (1 g/V, +/-5 g)
+CART_ACCEL_RANGE = 5.0 * G  # m/s^2
 
 # --- timing ------------------------------------------------------------------
 DEFAULT_RATE = 1000.0  # Hz

@@ -16,7 +16,7 @@ from rths_runtime.card import CardError
 from rths_runtime.errors import InterlockTrip, RigError
 
 from .constants import (AO_RANGE_V, CART_AMP_GAIN, CART_AMP_LIMIT_V, CART_STROKE, CART_TRAVEL, DI_AMP_FAULT,
-                        DI_LIMIT_LEFT, DI_LIMIT_RIGHT, DO_AMP_ENABLE, FLOOR_ACCEL_RANGE, TABLE_ACC_LIMIT,
+                        DI_LIMIT_LEFT, DI_LIMIT_RIGHT, DO_AMP_ENABLE, CART_ACCEL_RANGE, FLOOR_ACCEL_RANGE, TABLE_ACC_LIMIT,
                         TABLE_AMP_GAIN, TABLE_AMP_PEAK_CURRENT, TABLE_SOFT_STROKE, TABLE_STROKE, TABLE_VEL_LIMIT,
                         WATCHDOG_TIMEOUT)
 
@@ -39,6 +39,9 @@ class TripLimits:
         Measured table acceleration, m/s^2 (20 % above the set-point cap).
     floor_acc : float
         Measured floor accelerations, m/s^2 (inside the sensors' +/-5 g).
+    cart_acc : float
+        Measured absolute accelerations of the free carts, m/s^2 (inside the
+        cart accelerometers' +/-5 g).
     cart_stroke : float
         Measured cart positions relative to their floor and their references, m.
     table_current : float
@@ -56,6 +59,7 @@ class TripLimits:
     table_ref_acc: float = TABLE_ACC_LIMIT
     table_acc: float = 1.2 * TABLE_ACC_LIMIT
     floor_acc: float = 0.9 * FLOOR_ACCEL_RANGE
+    cart_acc: float = 0.9 * CART_ACCEL_RANGE
     cart_stroke: float = CART_STROKE
     table_current: float = TABLE_AMP_PEAK_CURRENT
     cart_voltage: float = CART_AMP_LIMIT_V

@@ -11,12 +11,13 @@ from dataclasses import asdict, fields
 from rths_runtime.card import CardError
 from rths_runtime.errors import RigError
 
-from .constants import (AI_TABLE_ACC, AI_FLOOR1_ACC, AI_FLOOR2_ACC, AO_CART1, AO_CART2, AO_TABLE, CART_AMP_GAIN,
-                        CART_M_PER_COUNT, CONFIGURATIONS, DEFAULT_RATE, DI_AMP_FAULT, DI_HOME, DI_LIMIT_LEFT,
+from .constants import (AI_TABLE_ACC, AI_FLOOR1_ACC, AI_FLOOR2_ACC, AI_CART1_ACC, AI_CART2_ACC, AO_CART1, AO_CART2, AO_TABLE, CART_AMP_GAIN,
+                        CART_ACCEL_SENS, CART_M_PER_COUNT, CONFIGURATIONS, DEFAULT_RATE, DI_AMP_FAULT, DI_HOME, DI_LIMIT_LEFT,
                         DI_LIMIT_RIGHT, DO_AMP_ENABLE, ENC_CART1, ENC_CART2, ENC_TABLE, FLOOR_ACCEL_SENS,
                         PAYLOAD_MASS, SETTLE_TIME, TABLE_ACCEL_SENS, TABLE_AMP_GAIN, TABLE_M_PER_COUNT,
                         TRIP_RAMP_TIME, VELOCITY_FILTER_HZ, WATCHDOG_TIMEOUT)
 from .interlocks import Interlocks, TripLimits, _isfinite
+from .recording import Recording
 from .servo import Gains, design_cart_gains, design_table_gains
 
 __all__ = ["Rig", "Sample"]
@@ -33,6 +34,7 @@ _CONFIG = {
     "bottom": {"floors": (1,), "carts": (1,), "cart_enc": (1,)},
 }
 _FLOOR_AI = {1: AI_FLOOR1_ACC, 2: AI_FLOOR2_ACC}
+_CART_AI = {1: AI_CART1_ACC, 2: AI_CART2_ACC}  # read for the free carts: a locked cart moves with its floor
 _CART_ENC = {1: ENC_CART1, 2: ENC_CART2}
 _CART_AO = {1: AO_CART1, 2: AO_CART2}
 _DI_CHANNELS = (DI_HOME, DI_LIMIT_LEFT, DI_LIMIT_RIGHT, DI_AMP_FAULT)
@@ -55,6 +57,9 @@ class Sample:
         Filtered cart velocity estimates relative to their floor, m/s.
     table_acc, floor1_acc, floor2_acc : float
         Absolute accelerations, m/s^2, bias removed.
+    cart1_acc, cart2_acc : float
+        Absolute accelerations of the free carts (their accelerometers),
+        m/s^2, bias removed; NaN for a cart that is locked or absent.
     cart1_pos, cart2_pos : float
         Cart positions relative to their floor, m.
     ai, enc, di : list
@@ -63,7 +68,7 @@ class Sample:
     """
 
     __slots__ = ("k", "t", "table_pos", "table_vel", "table_acc", "floor1_acc", "floor2_acc",
-                 "cart1_pos", "cart2_pos", "cart1_vel", "cart2_vel", "ai", "enc", "di")
+                 "cart1_acc", "cart2_acc", "cart1_pos", "cart2_pos", "cart1_vel", "cart2_vel", "ai", "enc", "di")
 
     def __init__(self):
         nan = math.nan
@@ -71,11 +76,12 @@ class Sample:
         self.t = nan
         self.table_pos = self.table_vel = self.table_acc = nan
         self.floor1_acc = self.floor2_acc = nan
+        self.cart1_acc = self.cart2_acc = nan
         self.cart1_pos = self.cart2_pos = self.cart1_vel = self.cart2_vel = nan
         self.ai = self.enc = self.di = ()
 
 
-class Rig(Interlocks):
+class Rig(Interlocks, Recording):
     """The Shake Table II + AMD-2 rig above a :class:`~rths_runtime.card.Card`.
 
     Parameters
@@ -119,6 +125,9 @@ class Rig(Interlocks):
     :class:`~rths_runtime.errors.InterlockTrip`.
     """
 
+    #: What :meth:`shutdown` records the outputs were left at.
+    stop_message = "outputs at 0 V, amplifier disabled (DO1 = 0)"
+
     def __init__(self, card, config, fs=DEFAULT_RATE, limits=None, gains=None, recorder=None,
                  settle=SETTLE_TIME, ramp_time=TRIP_RAMP_TIME, clock=time.perf_counter, metadata=None):
         if config not in _CONFIG:
@@ -145,18 +154,22 @@ class Rig(Interlocks):
         self.floors = layout["floors"]
         self.carts = layout["carts"]  # free carts, driven by the rig
         self.cart_encoders = layout["cart_enc"]  # carts whose position is read (free or locked)
-        self.ai_channels = [AI_TABLE_ACC] + [_FLOOR_AI[f] for f in self.floors]
+        self.ai_channels = ([AI_TABLE_ACC] + [_FLOOR_AI[f] for f in self.floors]
+                            + [_CART_AI[c] for c in self.carts])
         self.enc_channels = [ENC_TABLE] + [_CART_ENC[c] for c in layout["cart_enc"]]
         self.di_channels = list(_DI_CHANNELS)
         self.ao_channels = [AO_TABLE] + [_CART_AO[c] for c in self.carts]
         self._ao = [0.0] * len(self.ao_channels)
-        self._sens = [TABLE_ACCEL_SENS] + [FLOOR_ACCEL_SENS] * len(self.floors)
+        self._sens = ([TABLE_ACCEL_SENS] + [FLOOR_ACCEL_SENS] * len(self.floors)
+                      + [CART_ACCEL_SENS] * len(self.carts))
         self._bias = [0.0] * len(self.ai_channels)
         # index of each signal in the card's lists (None: absent in this configuration)
         self._ai_floor = {f: 1 + i for i, f in enumerate(self.floors)}
+        self._ai_cart = {c: 1 + len(self.floors) + i for i, c in enumerate(self.carts)}
         self._enc_cart = {c: 1 + i for i, c in enumerate(layout["cart_enc"])}
         self._ao_cart = {c: 1 + i for i, c in enumerate(self.carts)}
         self._ai_floor_t = tuple(self._ai_floor.items())  # per-sample loops iterate these
+        self._ai_cart_t = tuple(self._ai_cart.items())
         self._enc_cart_t = tuple(self._enc_cart.items())
         dt = 1.0 / self.fs
         self._dt = dt
@@ -184,85 +197,21 @@ class Rig(Interlocks):
         self._row = [0.0] * len(self.names)
 
     @property
+    def peak_channels(self):
+        """The measured channels whose absolute peaks a run's summary reports (Sample attributes)."""
+        return (["table_pos", "table_acc"] + [f"floor{f}_acc" for f in self.floors]
+                + [f"cart{c}_pos" for c in self.cart_encoders])
+
+    @property
     def started(self):
         """True once :meth:`start` has been called."""
         return self._started
-
-    def attach_recorder(self, recorder):
-        """Set where the run is recorded; only before :meth:`start`.
-
-        Parameters
-        ----------
-        recorder : str, os.PathLike or RecordWriter
-            As the ``recorder`` argument of :class:`Rig`.
-        """
-        if self._started:
-            raise RigError("recorder: attach it before the rig is started")
-        self._recorder_spec = recorder
 
     @staticmethod
     def _default_gains(config):
         tkp, tkd = design_table_gains(PAYLOAD_MASS[config])
         ckp, ckd = design_cart_gains()
         return Gains(tkp, tkd, ckp, ckd)
-
-    # --- recording layout ------------------------------------------------------
-    def record_layout(self):
-        """Channel names and units of the rig's per-sample record row.
-
-        Returns
-        -------
-        names, units : list of str
-            Calibrated SI channels (names of docs/record-format.md), the servo's internal
-            signals, then the raw card channels (``ai0``, ``enc0``, ``di3``,
-            ``ao0``, ``do1``...).
-        """
-        names = ["t", "table_cmd", "table_pos", "table_vel", "table_acc", "table_current", "loop_time"]
-        units = ["s", "m", "m", "m/s", "m/s^2", "A", "s"]
-        for f in self.floors:
-            names.append(f"floor{f}_acc")
-            units.append("m/s^2")
-        for c in sorted(self._enc_cart):
-            names += [f"cart{c}_cmd", f"cart{c}_pos", f"cart{c}_ff"]
-            units += ["m", "m", "V"]
-        names += [f"ai{c}" for c in self.ai_channels] + [f"enc{c}" for c in self.enc_channels]
-        units += ["V"] * len(self.ai_channels) + ["count"] * len(self.enc_channels)
-        names += [f"di{c}" for c in self.di_channels] + [f"ao{c}" for c in self.ao_channels]
-        units += ["1"] * len(self.di_channels) + ["V"] * len(self.ao_channels)
-        names.append(f"do{DO_AMP_ENABLE}")
-        units.append("1")
-        return names, units
-
-    def _fill_row(self, loop_time):
-        s = self.sample
-        r = self._row
-        r[0] = s.t
-        r[1] = self._table_cmd
-        r[2] = s.table_pos
-        r[3] = s.table_vel
-        r[4] = s.table_acc
-        r[5] = self._current
-        r[6] = loop_time
-        i = 7
-        for f in self.floors:
-            r[i] = s.floor1_acc if f == 1 else s.floor2_acc
-            i += 1
-        for c in sorted(self._enc_cart):
-            r[i] = self._cart_ref[c]
-            r[i + 1] = s.cart1_pos if c == 1 else s.cart2_pos
-            r[i + 2] = self._cart_ff[c]
-            i += 3
-        for seq in (s.ai, s.enc, s.di, self._ao):
-            for v in seq:
-                r[i] = v
-                i += 1
-        r[i] = 1.0 if self._amp_on else 0.0
-        return r
-
-    def _record(self, loop_time):
-        if self.recorder is not None:
-            self.recorder.append(self._fill_row(loop_time))
-            self._recorded = self.sample.k
 
     # --- start -------------------------------------------------------------------
     def start(self):
@@ -287,12 +236,17 @@ class Rig(Interlocks):
         card.start_clock(self.fs, self.ai_channels, self.enc_channels, self.di_channels)
         n = max(1, int(round(self.settle * self.fs)))
         sums = [0.0] * len(self.ai_channels)
+        squares = [0.0] * len(self.ai_channels)
         for _ in range(n):
             ai, enc, di = card.read_sample()
             self._check_flags(ai, di, -self.settle)
             for j, v in enumerate(ai):
-                sums[j] += v / self._sens[j]
+                a = v / self._sens[j]
+                sums[j] += a
+                squares[j] += a * a
         self._bias = [x / n for x in sums]
+        # the accelerometers' noise at rest (rms about the mean, m/s^2 per sample): what the bias estimate leaves
+        noise = {f"ai{c}": math.sqrt(max(0.0, q / n - b * b)) for c, q, b in zip(self.ai_channels, squares, self._bias)}
         s = self.sample
         s.table_pos = enc[0] * TABLE_M_PER_COUNT
         s.table_vel = 0.0
@@ -302,49 +256,11 @@ class Rig(Interlocks):
         self._ref = 0.0
         bias = {f"ai{c}": b for c, b in zip(self.ai_channels, self._bias)}
         self._event(0.0, "start", f"settled {n} samples; accelerometer bias removed (m/s^2) {bias}",
-                    bias=bias, settle_samples=n)
+                    bias=bias, settle_samples=n, noise=noise)
         card.write_digital([DO_AMP_ENABLE], [1])
         self._amp_on = True
         card.watchdog_start(WATCHDOG_TIMEOUT)
         return self
-
-    def _open_recorder(self):
-        spec = self._recorder_spec
-        if spec is None:
-            return
-        from rths_runtime.log import RecordWriter  # the rig works without recording
-
-        if isinstance(spec, RecordWriter):
-            if spec.channels != self.names:
-                raise RigError(f"recorder {spec.path}: channels differ from Rig.record_layout()")
-            self.recorder = spec
-            return
-        self.recorder = RecordWriter(spec, self.names, self.units, self.fs, self.run_metadata())
-
-    def run_metadata(self):
-        """Run description for a record header (rig, configuration, rates, versions, seed, limits, gains)."""
-        import platform
-
-        try:
-            from importlib.metadata import version
-
-            rths_version = version("rths")
-        except Exception:  # not installed (running from a source tree)
-            rths_version = "unknown"
-        meta = {
-            "rig": "Quanser Shake Table II + AMD-2",
-            "card": getattr(self.card, "name", type(self.card).__name__),
-            "configuration": self.config,
-            "fs": self.fs,
-            "watchdog_timeout": WATCHDOG_TIMEOUT,
-            "seed": getattr(self.card, "seed", None),
-            "limits": asdict(self.limits),
-            "gains": asdict(self.gains),
-            "start_time_unix": time.time(),
-            "versions": {"rths": rths_version, "python": platform.python_version()},
-        }
-        meta.update(self._metadata)
-        return meta
 
     # --- per sample ------------------------------------------------------------
     def _calibrate(self, ai, enc, di):
@@ -365,6 +281,12 @@ class Rig(Interlocks):
                 s.floor1_acc = v
             else:
                 s.floor2_acc = v
+        for c, j in self._ai_cart_t:
+            v = ai[j] / CART_ACCEL_SENS - self._bias[j]
+            if c == 1:
+                s.cart1_acc = v
+            else:
+                s.cart2_acc = v
         for c, j in self._enc_cart_t:
             x = enc[j] * CART_M_PER_COUNT
             if c == 1:
@@ -399,6 +321,10 @@ class Rig(Interlocks):
             v = s.floor1_acc if f == 1 else s.floor2_acc
             if abs(v) > lim.floor_acc:
                 self._trip("floor_acc", f"floor{f}_acc", v, lim.floor_acc, "m/s^2")
+        for c in self.carts:
+            v = s.cart1_acc if c == 1 else s.cart2_acc
+            if abs(v) > lim.cart_acc:
+                self._trip("cart_acc", f"cart{c}_acc", v, lim.cart_acc, "m/s^2")
         for c in self._enc_cart:
             v = s.cart1_pos if c == 1 else s.cart2_pos
             if abs(v) > lim.cart_stroke:
@@ -454,6 +380,11 @@ class Rig(Interlocks):
         ao[0] = current / TABLE_AMP_GAIN
         self._cart_command(1, cart1_ref, cart1_ff, s.cart1_pos, s.cart1_vel)
         self._cart_command(2, cart2_ref, cart2_ff, s.cart2_pos, s.cart2_vel)
+        self._write_outputs(ao)
+
+    def _write_outputs(self, ao):
+        """Write ``ao``, reload the watchdog, record the row and count the sample (the end of every write)."""
+        lim = self.limits
         try:
             self.card.write_analog(self.ao_channels, ao)
         except CardError:
@@ -546,7 +477,7 @@ class Rig(Interlocks):
                 self._safe_outputs()
                 # The last sample row still shows the amplifier enabled; the
                 # record must say that the run ended with the outputs safe.
-                self._event(self.sample.t, "stop", "outputs at 0 V, amplifier disabled (DO1 = 0)")
+                self._event(self.sample.t, "stop", self.stop_message)
         finally:
             try:
                 card.stop_clock()

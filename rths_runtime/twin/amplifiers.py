@@ -79,20 +79,7 @@ class Amplifiers:
         return max(-p.amp_peak_current, min(p.amp_peak_current, p.amp_gain * volts))
 
     def table_force(self, volts, enabled):
-        """Table motor force on the stage for an AO0 value.
-
-        Parameters
-        ----------
-        volts : float
-            AO0, V.
-        enabled : bool
-            Whether the amplifier drives.
-
-        Returns
-        -------
-        float
-            N.
-        """
+        """Table motor force on the stage (N) for AO0 ``volts`` (V), zero unless ``enabled``."""
         p = self.params
         return p.screw_efficiency * p.force_per_amp * self.table_current(volts, enabled)
 

@@ -29,13 +29,12 @@ Writes while the watchdog has expired raise :class:`CardError` (code
 from __future__ import annotations
 
 import math
-import time
 from collections import deque
 
 import numpy as np
 
 from .. import rig
-from ..card import Card, CardError
+from ..card import CardError
 from ..errors import TwinError
 from .amplifiers import Amplifiers
 from .faults import (MAX_DELAY_S, N_CHANNELS, ai_faults, amp_fault_injected, delay_on, delayed_ao, dropout,
@@ -45,27 +44,15 @@ from .params import TwinParams
 from .sensors import (CODE_MAX, DAC_LSB, ENC_SCALE, AccelNoise, PathDelay, adc, ai_specs, ai_volts, digital_lines,
                       encoder_count, path_delays, read_sensors, state_at)
 from .structure import config_layout
+from .watchdog import WATCHDOG_EXPIRED_CODE, SimulatedCardBase, check_channels
 
 __all__ = ["TwinCard", "PathDelay", "WATCHDOG_EXPIRED_CODE", "MAX_SUBSTEP"]
 
-WATCHDOG_EXPIRED_CODE = 1164
-"""Error code of a write refused because the watchdog has expired (twin's own code)."""
 MAX_SUBSTEP = 2.5e-4
 """Default integration substep bound (s): keeps the stiff end stops stable."""
 
 
-def _check_channels(name, channels):
-    try:
-        chans = [int(c) for c in channels]
-    except (TypeError, ValueError) as exc:
-        raise CardError(f"{name}: channels must be a sequence of ints, got {channels!r}") from exc
-    for c, raw in zip(chans, channels):
-        if isinstance(raw, bool) or c != raw or not 0 <= c < N_CHANNELS:
-            raise CardError(f"{name}: channel {raw!r} is not one of 0..{N_CHANNELS - 1}")
-    return chans
-
-
-class TwinCard(Card):
+class TwinCard(SimulatedCardBase):
     """Simulated Q8-USB on the Shake Table II + AMD-2 rig.
 
     Parameters
@@ -104,6 +91,7 @@ class TwinCard(Card):
     """
 
     name = "twin"
+    ao_range_v = rig.AO_RANGE_V
 
     def __init__(self, config="full", fs=1000.0, seed=0, params=None, variation=0.0, paced=False,
                  substeps=None):
@@ -120,17 +108,18 @@ class TwinCard(Card):
         self.config = config
         self.seed = seed
         self._layout = config_layout(config)
-        var_seq, noise_seq = np.random.SeedSequence(seed).spawn(2)
+        # a third stream for the carts' accelerometers: the first two are what they were without them
+        var_seq, noise_seq, cart_noise_seq = np.random.SeedSequence(seed).spawn(3)
         self.nominal_params = params
         self.params = params.varied(variation, np.random.default_rng(var_seq)) if variation else params
-        self._noise = AccelNoise(np.random.default_rng(noise_seq), self.params.accel_noise)
+        self._noise = AccelNoise(np.random.default_rng(noise_seq), self.params.accel_noise,
+                                 np.random.default_rng(cart_noise_seq), self.params.cart_accel_noise)
         self.paced = bool(paced)
         self.has_deadline = self.paced  # unpaced, the twin waits for the loop: no deadline
         self._substeps_arg = substeps
         self.overruns = 0
         self.missed_samples = 0
-        self._closed = False
-        self._running = False
+        self._init_watchdog(N_CHANNELS)
         self._t = 0.0
         # outputs: pending (written) and active (latched at the last tick)
         self._ao = [0.0] * N_CHANNELS
@@ -140,11 +129,6 @@ class TwinCard(Card):
         self._dirty = False
         self._enc_offset = [0] * N_CHANNELS
         self._amps = Amplifiers(self.params, self._layout.free_carts)
-        self._wd_timeout = None
-        self._wd_deadline = math.inf
-        self._wd_expired = False
-        self._wd_ao = {c: 0.0 for c in range(N_CHANNELS)}
-        self._wd_do = {}
         self._faults = []
         self._chan_cache = {}
         self._ao_delay = False
@@ -192,7 +176,7 @@ class TwinCard(Card):
             return self._chan_cache[tuple(channels)]
         except (KeyError, TypeError):
             pass
-        chans = _check_channels(name, channels)
+        chans = check_channels(name, channels, N_CHANNELS)
         if len(self._chan_cache) < 256:
             self._chan_cache[tuple(channels)] = chans
         return chans
@@ -340,9 +324,7 @@ class TwinCard(Card):
         volts = list(volts)
         if len(volts) != len(chans):
             raise CardError(f"write_analog: {len(chans)} channels but {len(volts)} values")
-        if self._wd_expired:
-            raise CardError("write_analog: the watchdog has expired; call watchdog_clear first",
-                            WATCHDOG_EXPIRED_CODE)
+        self._check_writable("write_analog")
         codes = []
         for ch, v in zip(chans, volts):
             try:
@@ -359,35 +341,12 @@ class TwinCard(Card):
 
     def write_digital(self, channels, states):
         """Write DO channels (0..7; DO1 enables the amplifiers), 0/1, latched at the next tick."""
-        self._check_open()
-        chans = self._chans("write_digital", channels)
-        states = list(states)
-        if len(states) != len(chans):
-            raise CardError(f"write_digital: {len(chans)} channels but {len(states)} states")
-        if self._wd_expired:
-            raise CardError("write_digital: the watchdog has expired; call watchdog_clear first",
-                            WATCHDOG_EXPIRED_CODE)
-        for ch, s in zip(chans, states):
-            if s not in (0, 1) or isinstance(s, float):
-                raise CardError(f"write_digital: DO{ch} state must be 0 or 1, got {s!r}")
-        for ch, s in zip(chans, states):
-            self._do[ch] = int(s)
+        self._write_do(channels, states)
         self._dirty = True
 
     def start_clock(self, frequency, ai_channels, enc_channels, di_channels):
         """Start the sample clock and the reader task; a rate other than the card's ``fs`` re-discretizes."""
-        self._check_open()
-        if self._running:
-            raise CardError("start_clock: the clock is already running; call stop_clock first")
-        try:
-            frequency = float(frequency)
-        except (TypeError, ValueError) as exc:
-            raise CardError(f"start_clock: frequency must be a number in Hz, got {frequency!r}") from exc
-        if not (math.isfinite(frequency) and 0 < frequency <= 1.0e5):
-            raise CardError(f"start_clock: frequency {frequency!r} Hz is not in (0, 1e5]")
-        self._ai_ch = self._chans("start_clock ai_channels", ai_channels)
-        self._enc_ch = self._chans("start_clock enc_channels", enc_channels)
-        self._di_ch = self._chans("start_clock di_channels", di_channels)
+        frequency = self._open_clock(frequency, ai_channels, enc_channels, di_channels)
         if frequency != self.fs:
             self._build(frequency)
         self._ai_sel = [self._ai_spec[ch] for ch in self._ai_ch]  # conversion specs of the reader's channels
@@ -395,11 +354,7 @@ class TwinCard(Card):
         self._ai_out = [0.0] * len(self._ai_ch)
         self._enc_out = [0] * len(self._enc_ch)
         self._di_out = [0] * len(self._di_ch)
-        self._t_start = self._t
-        self._ticks = 0
-        self._first = True
-        self._running = True
-        self._wall0 = time.perf_counter()
+        self._begin_clock()
 
     def read_sample(self):
         """Advance the twin to the next tick and read it (see the module docstring).
@@ -425,81 +380,14 @@ class TwinCard(Card):
                 self.missed_samples += skipped
         self._sample()
         if self.paced:
-            target = self._wall0 + self._ticks * self.period
-            now = time.perf_counter()
-            if now < target:
-                time.sleep(target - now)
-            elif now - target > self.period:
-                self.overruns += 1
+            self._pace()
         return self._ai_out, self._enc_out, self._di_out
 
-    def stop_clock(self):
-        """Stop the sample clock (safe when not started); twin time stops with it."""
-        self._running = False
-
-    def watchdog_set_expiration_state(self, ao_channels, volts, do_channels, states):
-        """Outputs forced when the watchdog expires (default: all AO 0 V, DO unchanged)."""
-        self._check_open()
-        aoc = self._chans("watchdog_set_expiration_state ao_channels", ao_channels)
-        doc = self._chans("watchdog_set_expiration_state do_channels", do_channels)
-        volts, states = list(volts), list(states)
-        if len(volts) != len(aoc) or len(states) != len(doc):
-            raise CardError("watchdog_set_expiration_state: channel and value counts differ")
-        for ch, v in zip(aoc, volts):
-            if not isinstance(v, (int, float)) or not -rig.AO_RANGE_V <= v <= rig.AO_RANGE_V:
-                raise CardError(f"watchdog_set_expiration_state: AO{ch} value {v!r} is outside +/-10 V")
-            self._wd_ao[ch] = float(v)
-        for ch, s in zip(doc, states):
-            if s not in (0, 1):
-                raise CardError(f"watchdog_set_expiration_state: DO{ch} state must be 0 or 1, got {s!r}")
-            self._wd_do[ch] = int(s)
-
-    def watchdog_start(self, timeout):
-        """Arm the watchdog: it expires ``timeout`` s (> 0) of twin time after the last reload."""
-        self._check_open()
-        if isinstance(timeout, bool) or not isinstance(timeout, (int, float)) or not (
-                math.isfinite(timeout) and timeout > 0):
-            raise CardError(f"watchdog_start: timeout must be a positive number of seconds, got {timeout!r}")
-        self._wd_timeout = float(timeout)
-        self._wd_deadline = self._t + self._wd_timeout
-        self._wd_expired = False
-
-    def watchdog_reload(self):
-        """Reload the watchdog; False if it had already expired, True otherwise (also when not armed)."""
-        self._check_open()
-        if self._wd_expired:
-            return False
-        if self._wd_timeout is not None:
-            self._wd_deadline = self._t + self._wd_timeout
-        return True
-
-    def watchdog_clear(self):
-        """Clear an expired watchdog and disarm it; outputs can be written again."""
-        self._check_open()
-        self._wd_expired = False
-        self._wd_timeout = None
-        self._wd_deadline = math.inf
-
-    def close(self):
-        """Release the card (safe to call twice)."""
-        self._running = False
-        self._closed = True
-
     # --- twin-only API ----------------------------------------------------------------
-    @property
-    def t(self):
-        """Twin time of the last sample (s)."""
-        return self._t
-
     @property
     def plant(self):
         """The linear model in use (:class:`~rths_runtime.twin.model.Plant`), for inspection."""
         return self._plant
-
-    @property
-    def watchdog_expired(self):
-        """Whether the watchdog has expired and not been cleared."""
-        return self._wd_expired
 
     def inject(self, kind, channel=None, at=0.0, duration=math.inf, value=None):
         """Schedule a fault in twin time (see :mod:`rths_runtime.twin.faults`).

@@ -7,7 +7,7 @@ integration substep.  Kinds and channels:
 =============  ==========================================  ===================
 kind           channel                                     value
 =============  ==========================================  ===================
-delay          "ai0".."ai2", "enc0".."enc2" (sensor paths),  extra delay (s),
+delay          "ai0".."ai4", "enc0".."enc2" (sensor paths),  extra delay (s),
                "ao0".."ao2" (actuator paths)                 0 .. MAX_DELAY_S
 bias           "ai0".."ai7" or 0..7                          volts added
 dropout        "ai0".."ai7", "enc0".."enc7" (int: AI)        None (hold last
@@ -39,7 +39,7 @@ MAX_DELAY_S = 0.02
 N_CHANNELS = 8
 """Channels per kind on the Q8-USB (AI, AO, ENC, DI, DO)."""
 
-_SENSOR_DELAY = ("ai0", "ai1", "ai2", "enc0", "enc1", "enc2")
+_SENSOR_DELAY = ("ai0", "ai1", "ai2", "ai3", "ai4", "enc0", "enc1", "enc2")
 _ACTUATOR_DELAY = ("ao0", "ao1", "ao2")
 
 

@@ -33,8 +33,8 @@ from .structure import assemble_mechanics, config_layout
 
 __all__ = ["Plant", "SENSED_BODY", "discretize_zoh", "nonlinear_specs", "nonlinear_forces"]
 
-SENSED_BODY = {0: "table", 1: "floor1", 2: "floor2"}
-"""Which body accelerometer AI0, AI1, AI2 sits on."""
+SENSED_BODY = {0: "table", 1: "floor1", 2: "floor2", 3: "cart1", 4: "cart2"}
+"""Which body accelerometer AI0 .. AI4 sits on (AI3, AI4: the carts, sensed when free)."""
 
 
 def discretize_zoh(a, b, h):
@@ -140,10 +140,11 @@ class Plant:
                 d_row += acc_u[f]
             self.acc_rows[name] = (c_row, d_row)
         for ch, iy in self.filter_index.items():
-            w = 2.0 * math.pi * params.accel_bandwidth[ch]
-            zeta = params.accel_zeta[ch]
-            nominal = rig.TABLE_ACCEL_SENS if ch == 0 else rig.FLOOR_ACCEL_SENS
-            gain = nominal * params.accel_gain[ch]
+            bandwidth, zeta, multiplier, _, _ = params.accelerometer(ch)
+            w = 2.0 * math.pi * bandwidth
+            nominal = (rig.TABLE_ACCEL_SENS if ch == 0 else rig.FLOOR_ACCEL_SENS if ch <= 2
+                       else rig.CART_ACCEL_SENS)
+            gain = nominal * multiplier
             c_row, d_row = self.acc_rows[SENSED_BODY[ch]]
             a[iy, iy + 1] = 1.0
             a[iy + 1, iy] = -w * w

@@ -50,7 +50,12 @@ VARIATION_WEIGHTS = {
     "cart_km": 0.5,
     "accel_gain": 0.2,
     "accel_bandwidth": 1.0,
+    "cart_accel_gain": 0.2,
+    "cart_accel_bandwidth": 1.0,
 }
+#: Fields added to :data:`VARIATION_WEIGHTS` after the others (the carts' accelerometers): drawn after them, so
+#: that a seed gives every earlier field the same unit it gave before these sensors existed.
+_LATER_FIELDS = ("cart_accel_bandwidth", "cart_accel_gain")
 
 
 @dataclass(frozen=True)
@@ -121,6 +126,9 @@ class TwinParams:
     accel_noise, accel_bias : tuple of float
         White noise (V rms per sample) and bias (V) of AI0, AI1, AI2;
         assumptions.
+    cart_accel_bandwidth, cart_accel_zeta, cart_accel_gain, cart_accel_noise, cart_accel_bias : tuple of float
+        The same for the accelerometers on cart 1 and cart 2 (AI3, AI4; the
+        floors' sensor type, 1 g/V, +/-5 g), read when the cart is free.
     floor_accel_range : float
         Floor accelerometers saturate at +/- this acceleration (m/s^2).
     home_band : float
@@ -170,6 +178,11 @@ class TwinParams:
     accel_gain: tuple = (1.0, 1.0, 1.0)
     accel_noise: tuple = (0.002, 0.002, 0.002)
     accel_bias: tuple = (0.003, -0.002, 0.002)
+    cart_accel_bandwidth: tuple = (50.0, 50.0)
+    cart_accel_zeta: tuple = (0.7, 0.7)
+    cart_accel_gain: tuple = (1.0, 1.0)
+    cart_accel_noise: tuple = (0.002, 0.002)
+    cart_accel_bias: tuple = (-0.001, 0.0025)
     floor_accel_range: float = rig.FLOOR_ACCEL_RANGE
     home_band: float = 0.5e-3
     limit_margin: float = 2.0e-3
@@ -186,11 +199,15 @@ class TwinParams:
             for item in items:
                 if not isinstance(item, (int, float)) or not math.isfinite(item):
                     raise TwinError(f"TwinParams.{f.name}: expected finite numbers, got {value!r}")
-                if item < 0 and f.name != "accel_bias":
+                if item < 0 and f.name not in ("accel_bias", "cart_accel_bias"):
                     raise TwinError(f"TwinParams.{f.name}: must be >= 0, got {value!r}")
         for name in ("accel_bandwidth", "accel_zeta", "accel_gain", "accel_noise", "accel_bias"):
             if len(getattr(self, name)) != 3:
                 raise TwinError(f"TwinParams.{name}: expected 3 values (AI0, AI1, AI2)")
+        for name in ("cart_accel_bandwidth", "cart_accel_zeta", "cart_accel_gain", "cart_accel_noise",
+                     "cart_accel_bias"):
+            if len(getattr(self, name)) != 2:
+                raise TwinError(f"TwinParams.{name}: expected 2 values (AI3 on cart 1, AI4 on cart 2)")
         if len(self.f_full) != 2:
             raise TwinError(f"TwinParams.f_full: expected 2 frequencies, got {self.f_full!r}")
         if self.plate_mass is None or self.k1 is None or self.k2 is None:
@@ -209,8 +226,32 @@ class TwinParams:
                 raise TwinError(f"TwinParams.{name}: must be > 0, got {getattr(self, name)!r}")
         if min(self.accel_bandwidth) <= 0 or min(self.accel_zeta) <= 0:
             raise TwinError("TwinParams.accel_bandwidth / accel_zeta: must be > 0")
+        if min(self.cart_accel_bandwidth) <= 0 or min(self.cart_accel_zeta) <= 0:
+            raise TwinError("TwinParams.cart_accel_bandwidth / cart_accel_zeta: must be > 0")
 
     # --- derived quantities -------------------------------------------------
+    def accelerometer(self, ch):
+        """The accelerometer on AI channel ``ch`` (0 table, 1-2 floors, 3-4 carts).
+
+        Parameters
+        ----------
+        ch : int
+            AI channel, 0..4.
+
+        Returns
+        -------
+        tuple of float
+            ``(bandwidth Hz, zeta, gain multiplier, noise V rms, bias V)``.
+        """
+        if 0 <= ch <= 2:
+            return (self.accel_bandwidth[ch], self.accel_zeta[ch], self.accel_gain[ch], self.accel_noise[ch],
+                    self.accel_bias[ch])
+        if ch in (3, 4):
+            i = ch - 3
+            return (self.cart_accel_bandwidth[i], self.cart_accel_zeta[i], self.cart_accel_gain[i],
+                    self.cart_accel_noise[i], self.cart_accel_bias[i])
+        raise TwinError(f"accelerometer: no accelerometer on AI{ch} (AI0-AI4)")
+
     def with_targets(self, **changes):
         """Copy with ``changes`` applied and the story units re-derived.
 
@@ -290,7 +331,7 @@ class TwinParams:
         if not (isinstance(variation, (int, float)) and 0.0 <= variation <= MAX_VARIATION):
             raise TwinError(f"variation: expected a number in [0, {MAX_VARIATION}], got {variation!r}")
         changes = {}
-        for name in sorted(VARIATION_WEIGHTS):
+        for name in sorted(VARIATION_WEIGHTS, key=lambda n: (n in _LATER_FIELDS, n)):
             weight = VARIATION_WEIGHTS[name]
             value = getattr(self, name)
             if isinstance(value, tuple):

@@ -107,19 +107,26 @@ def adc(volts):
 
 
 class AccelNoise:
-    """White noise of the three accelerometers, drawn in blocks (one row per sample).
+    """White noise of the accelerometers, drawn in blocks (one row per sample).
 
     Parameters
     ----------
     rng : numpy.random.Generator
-        The card's noise generator.
+        The card's noise generator (AI0, AI1, AI2).
     scale : sequence of float
         RMS noise of AI0, AI1, AI2, V per sample.
+    cart_rng : numpy.random.Generator, optional
+        A generator of its own for the carts' accelerometers (AI3, AI4), so that
+        AI0-AI2 draw the same noise with or without them.
+    cart_scale : sequence of float
+        RMS noise of AI3, AI4, V per sample.
     """
 
-    def __init__(self, rng, scale):
+    def __init__(self, rng, scale, cart_rng=None, cart_scale=(0.0, 0.0)):
         self._rng = rng
         self._scale = scale
+        self._cart_rng = cart_rng
+        self._cart_scale = cart_scale
         self._rows = []
         self._i = 0
 
@@ -129,11 +136,14 @@ class AccelNoise:
         Returns
         -------
         list of float
-            V, for AI0, AI1, AI2.
+            V, for AI0 .. AI4 (AI3, AI4 zero without ``cart_rng``).
         """
         if self._i >= len(self._rows):
-            scale = np.asarray(self._scale)
-            self._rows = (self._rng.standard_normal((_NOISE_BLOCK, 3)) * scale).tolist()
+            block = self._rng.standard_normal((_NOISE_BLOCK, 3)) * np.asarray(self._scale)
+            carts = np.zeros((_NOISE_BLOCK, 2))
+            if self._cart_rng is not None:
+                carts = self._cart_rng.standard_normal((_NOISE_BLOCK, 2)) * np.asarray(self._cart_scale)
+            self._rows = np.hstack([block, carts]).tolist()
             self._i = 0
         row = self._rows[self._i]
         self._i += 1
@@ -157,10 +167,12 @@ def ai_specs(plant, params):
     """
     p = params
     sens_limit = {ch: p.floor_accel_range * rig.FLOOR_ACCEL_SENS * p.accel_gain[ch] for ch in (1, 2)}
+    for ch in (3, 4):  # the carts' accelerometers: the floors' type
+        sens_limit[ch] = rig.CART_ACCEL_RANGE * rig.CART_ACCEL_SENS * p.accelerometer(ch)[2]
     spec = {}
     for ch in range(N_CHANNELS):
-        if ch <= 2:
-            spec[ch] = (plant.filter_index.get(ch, -1), p.accel_bias[ch], ch, sens_limit.get(ch, math.inf))
+        if ch <= 4:
+            spec[ch] = (plant.filter_index.get(ch, -1), p.accelerometer(ch)[4], ch, sens_limit.get(ch, math.inf))
         else:
             spec[ch] = (-1, 0.0, -1, math.inf)
     return spec
@@ -313,7 +325,7 @@ def path_delays(faults, t, period, params, free_carts, sensed_channels):
     ``t_k``) to the body's motion read on its encoder: one sample of
     output latch, half a sample of zero-order hold, and the injected
     ``delay`` faults on the AO and encoder channels.  Sensor paths
-    (``"ai0"``..``"ai2"``, for the bodies present) run from the body's
+    (``"ai0"``..``"ai4"``, for the bodies present) run from the body's
     absolute acceleration to the AI reading: no latch and no hold (read
     at the tick), the injected ``delay`` on the AI channel as the pure
     part, and the accelerometer's 2nd-order low-pass as a separate
@@ -359,7 +371,8 @@ def path_delays(faults, t, period, params, free_carts, sensed_channels):
     p = params
     for ch in sorted(sensed_channels):
         sen = delay_on(faults, "ai", ch, t)
-        w = 2.0 * math.pi * p.accel_bandwidth[ch]
-        out[f"ai{ch}"] = PathDelay(f"ai{ch}", None, f"ai{ch}", 0.0, 0.0, 0.0, sen, sen,
-                                   p.accel_bandwidth[ch], p.accel_zeta[ch], 2.0 * p.accel_zeta[ch] / w)
+        bandwidth, zeta = p.accelerometer(ch)[:2]
+        w = 2.0 * math.pi * bandwidth
+        out[f"ai{ch}"] = PathDelay(f"ai{ch}", None, f"ai{ch}", 0.0, 0.0, 0.0, sen, sen, bandwidth, zeta,
+                                   2.0 * zeta / w)
     return out

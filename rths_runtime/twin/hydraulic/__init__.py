@@ -64,62 +64,16 @@ The simulated card
   ``watchdog_clear``), at sample resolution: the expiration outputs act from
   the first tick at or after the deadline.
 
-The actuator's limits (paper Section 3.4: force :data:`FORCE_LIMIT`, stroke
-:data:`STROKE`, velocity :data:`VELOCITY_LIMIT`) are constants here for the
-rig layer to enforce; the card does not.  Unlike the rest of
+The channel map, the converters' range and the actuator's limits (paper
+Section 3.4: force :data:`FORCE_LIMIT`, stroke :data:`STROKE`, velocity
+:data:`VELOCITY_LIMIT`) are the rig layer's facts
+(:mod:`rths_runtime.rig.hydraulic`, re-exported here); the rig enforces the
+limits, the card does not.  Unlike the rest of
 :mod:`rths_runtime`, this package uses numpy and scipy.
 """
 
+from . import plant as _plant
 from .card import HydraulicCard
-from .plant import (
-    AI_DISPLACEMENT,
-    AI_FORCE,
-    AO_COMMAND,
-    CONVERTER_BITS,
-    DISPLACEMENT_M_PER_V,
-    FORCE_LIMIT,
-    FORCE_N_PER_V,
-    FS,
-    HydraulicParams,
-    NOISE_V,
-    OUTPUTS,
-    PACKAGE_GAIN,
-    RANGE_V,
-    STATES,
-    STD_DEV,
-    STROKE,
-    VELOCITY_LIMIT,
-    coefficients,
-    discretize,
-    force_transfer_function,
-    perturbed_plants,
-    state_space,
-    transfer_function,
-)
+from .plant import *  # noqa: F401,F403 - the plant's public names, listed once in plant.__all__
 
-__all__ = [
-    "HydraulicParams",
-    "HydraulicCard",
-    "STD_DEV",
-    "PACKAGE_GAIN",
-    "FS",
-    "RANGE_V",
-    "CONVERTER_BITS",
-    "DISPLACEMENT_M_PER_V",
-    "FORCE_N_PER_V",
-    "NOISE_V",
-    "FORCE_LIMIT",
-    "STROKE",
-    "VELOCITY_LIMIT",
-    "STATES",
-    "OUTPUTS",
-    "AO_COMMAND",
-    "AI_DISPLACEMENT",
-    "AI_FORCE",
-    "coefficients",
-    "transfer_function",
-    "force_transfer_function",
-    "state_space",
-    "discretize",
-    "perturbed_plants",
-]
+__all__ = ["HydraulicCard", *_plant.__all__]

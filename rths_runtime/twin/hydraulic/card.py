@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 
-from ...card import Card, CardError
+from ...card import CardError
 from ...errors import TwinError
-from ..card import WATCHDOG_EXPIRED_CODE
+from ..watchdog import SimulatedCardBase, check_channels
 from .plant import (AO_COMMAND, AI_DISPLACEMENT, AI_FORCE, CONVERTER_BITS, DISPLACEMENT_M_PER_V, FORCE_N_PER_V, FS,
                     NOISE_V, RANGE_V, STATES, HydraulicParams, discretize)
 
@@ -22,14 +21,7 @@ _NOISE_BLOCK = 4096
 
 
 def _check_channels(name, channels):
-    try:
-        chans = [int(c) for c in channels]
-    except (TypeError, ValueError) as exc:
-        raise CardError(f"{name}: channels must be a sequence of ints, got {channels!r}") from exc
-    for c, raw in zip(chans, channels):
-        if isinstance(raw, bool) or c != raw or not 0 <= c < _N_CHANNELS:
-            raise CardError(f"{name}: channel {raw!r} is not one of 0..{_N_CHANNELS - 1}")
-    return chans
+    return check_channels(name, channels, _N_CHANNELS)
 
 
 def _adc(volts):
@@ -39,7 +31,7 @@ def _adc(volts):
     return code * _LSB
 
 
-class HydraulicCard(Card):
+class HydraulicCard(SimulatedCardBase):
     """Simulated DAQ on the benchmark's servo-hydraulic actuator and specimen (see the module docstring).
 
     Parameters
@@ -69,6 +61,7 @@ class HydraulicCard(Card):
     """
 
     name = "hydraulic"
+    ao_range_v = RANGE_V
 
     def __init__(self, params=None, fs=FS, seed=0, noise_v=NOISE_V, latency=1, paced=False):
         params = HydraulicParams() if params is None else params
@@ -90,19 +83,13 @@ class HydraulicCard(Card):
         self._rng = np.random.default_rng(seed)
         self._noise_rows = []
         self._noise_i = 0
-        self._closed = False
-        self._running = False
+        self._init_watchdog(_N_CHANNELS)
         self._t = 0.0
         self._ticks = 0
         self._t_start = 0.0
         self._ao = [0.0] * _N_CHANNELS
         self._ao_active = [0.0] * _N_CHANNELS
         self._do = [0] * _N_CHANNELS
-        self._wd_timeout = None
-        self._wd_deadline = math.inf
-        self._wd_expired = False
-        self._wd_ao = {c: 0.0 for c in range(_N_CHANNELS)}
-        self._wd_do = {}
         self._x = np.zeros(len(STATES))
         self._ai_ch, self._enc_ch, self._di_ch = [], [], []
         self._build(fs)
@@ -116,6 +103,10 @@ class HydraulicCard(Card):
     def _check_open(self):
         if self._closed:
             raise CardError("hydraulic card: the card is closed")
+
+    @staticmethod
+    def _chans(name, channels):
+        return _check_channels(name, channels)
 
     def _noise(self):
         if self._noise_i >= len(self._noise_rows):
@@ -187,9 +178,7 @@ class HydraulicCard(Card):
         volts = list(volts)
         if len(volts) != len(chans):
             raise CardError(f"write_analog: {len(chans)} channels but {len(volts)} values")
-        if self._wd_expired:
-            raise CardError("write_analog: the watchdog has expired; call watchdog_clear first",
-                            WATCHDOG_EXPIRED_CODE)
+        self._check_writable("write_analog")
         codes = []
         for ch, v in zip(chans, volts):
             try:
@@ -213,19 +202,7 @@ class HydraulicCard(Card):
         states : sequence of int
             0 or 1 per channel.
         """
-        self._check_open()
-        chans = _check_channels("write_digital", channels)
-        states = list(states)
-        if len(states) != len(chans):
-            raise CardError(f"write_digital: {len(chans)} channels but {len(states)} states")
-        if self._wd_expired:
-            raise CardError("write_digital: the watchdog has expired; call watchdog_clear first",
-                            WATCHDOG_EXPIRED_CODE)
-        for ch, s in zip(chans, states):
-            if s not in (0, 1) or isinstance(s, float):
-                raise CardError(f"write_digital: DO{ch} state must be 0 or 1, got {s!r}")
-        for ch, s in zip(chans, states):
-            self._do[ch] = int(s)
+        self._write_do(channels, states)
 
     def start_clock(self, frequency, ai_channels, enc_channels, di_channels):
         """Start the sample clock and the reader task.
@@ -237,28 +214,13 @@ class HydraulicCard(Card):
         ai_channels, enc_channels, di_channels : sequence of int
             Channels returned by :meth:`read_sample`, in this order.
         """
-        self._check_open()
-        if self._running:
-            raise CardError("start_clock: the clock is already running; call stop_clock first")
-        try:
-            frequency = float(frequency)
-        except (TypeError, ValueError) as exc:
-            raise CardError(f"start_clock: frequency must be a number in Hz, got {frequency!r}") from exc
-        if not (math.isfinite(frequency) and 0 < frequency <= 1.0e5):
-            raise CardError(f"start_clock: frequency {frequency!r} Hz is not in (0, 1e5]")
-        self._ai_ch = _check_channels("start_clock ai_channels", ai_channels)
-        self._enc_ch = _check_channels("start_clock enc_channels", enc_channels)
-        self._di_ch = _check_channels("start_clock di_channels", di_channels)
+        frequency = self._open_clock(frequency, ai_channels, enc_channels, di_channels)
         if frequency != self.fs:
             self._build(frequency)
         self._ai_out = [0.0] * len(self._ai_ch)
         self._enc_out = [0] * len(self._enc_ch)
         self._di_out = [0] * len(self._di_ch)
-        self._t_start = self._t
-        self._ticks = 0
-        self._first = True
-        self._running = True
-        self._wall0 = time.perf_counter()
+        self._begin_clock()
 
     def read_sample(self):
         """Advance the plant to the next tick and read it (see the module docstring).
@@ -292,12 +254,7 @@ class HydraulicCard(Card):
             self._ao_active[AO_COMMAND] = self._ao[AO_COMMAND]
         self._sample()
         if self.paced:
-            target = self._wall0 + self._ticks * self.period
-            now = time.perf_counter()
-            if now < target:
-                time.sleep(target - now)
-            elif now - target > self.period:
-                self.overruns += 1
+            self._pace()
         return self._ai_out, self._enc_out, self._di_out
 
     def _sample(self):
@@ -313,93 +270,7 @@ class HydraulicCard(Card):
             else:
                 self._ai_out[slot] = 0.0
 
-    def stop_clock(self):
-        """Stop the sample clock (safe when not started); twin time stops with it."""
-        self._running = False
-
-    def watchdog_set_expiration_state(self, ao_channels, volts, do_channels, states):
-        """Outputs forced when the watchdog expires (default: all AO 0 V, i.e. command 0 m).
-
-        Parameters
-        ----------
-        ao_channels : sequence of int
-            AO channels.
-        volts : sequence of float
-            Their expiration values (V).
-        do_channels : sequence of int
-            DO channels.
-        states : sequence of int
-            Their expiration states (0/1).
-        """
-        self._check_open()
-        aoc = _check_channels("watchdog_set_expiration_state ao_channels", ao_channels)
-        doc = _check_channels("watchdog_set_expiration_state do_channels", do_channels)
-        volts, states = list(volts), list(states)
-        if len(volts) != len(aoc) or len(states) != len(doc):
-            raise CardError("watchdog_set_expiration_state: channel and value counts differ")
-        for ch, v in zip(aoc, volts):
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not -RANGE_V <= v <= RANGE_V:
-                raise CardError(f"watchdog_set_expiration_state: AO{ch} value {v!r} is outside +/-{RANGE_V} V")
-            self._wd_ao[ch] = float(v)
-        for ch, s in zip(doc, states):
-            if s not in (0, 1):
-                raise CardError(f"watchdog_set_expiration_state: DO{ch} state must be 0 or 1, got {s!r}")
-            self._wd_do[ch] = int(s)
-
-    def watchdog_start(self, timeout):
-        """Arm the watchdog: it expires ``timeout`` s of twin time after the last reload.
-
-        Parameters
-        ----------
-        timeout : float
-            Seconds (> 0).
-        """
-        self._check_open()
-        if isinstance(timeout, bool) or not isinstance(timeout, (int, float)) or not (
-                math.isfinite(timeout) and timeout > 0):
-            raise CardError(f"watchdog_start: timeout must be a positive number of seconds, got {timeout!r}")
-        self._wd_timeout = float(timeout)
-        self._wd_deadline = self._t + self._wd_timeout
-        self._wd_expired = False
-
-    def watchdog_reload(self):
-        """Reload the watchdog.
-
-        Returns
-        -------
-        bool
-            False if it had already expired; True otherwise (also when not armed).
-        """
-        self._check_open()
-        if self._wd_expired:
-            return False
-        if self._wd_timeout is not None:
-            self._wd_deadline = self._t + self._wd_timeout
-        return True
-
-    def watchdog_clear(self):
-        """Clear an expired watchdog and disarm it; outputs can be written again."""
-        self._check_open()
-        self._wd_expired = False
-        self._wd_timeout = None
-        self._wd_deadline = math.inf
-
-    def close(self):
-        """Release the card (safe to call twice)."""
-        self._running = False
-        self._closed = True
-
     # --- twin-only API ----------------------------------------------------------------
-    @property
-    def t(self):
-        """Twin time of the last sample (s)."""
-        return self._t
-
-    @property
-    def watchdog_expired(self):
-        """Whether the watchdog has expired and not been cleared."""
-        return self._wd_expired
-
     def truth(self):
         """True physical signals at the last sample (SI units, before noise and quantization).
 

@@ -14,6 +14,8 @@ import numpy as np
 import scipy.linalg
 
 from ...errors import TwinError
+from ...rig.hydraulic import (AI_DISPLACEMENT, AI_FORCE, AO_COMMAND, CONVERTER_BITS, DISPLACEMENT_M_PER_V,
+                              FORCE_LIMIT, FORCE_N_PER_V, FS, RANGE_V, STROKE, VELOCITY_LIMIT)
 
 __all__ = [
     "HydraulicParams",
@@ -41,24 +43,8 @@ __all__ = [
     "perturbed_plants",
 ]
 
-FS = 4096.0
-"""Sample rate of the benchmark's controller and converters, Hz (paper Section 3.4)."""
-RANGE_V = 3.8
-"""D/A and A/D range, +/- V (paper Section 3.4)."""
-CONVERTER_BITS = 18
-"""D/A and A/D resolution, bits (paper Section 3.4)."""
-DISPLACEMENT_M_PER_V = 7.89e-3
-"""Displacement transducer gain, m/V (7.89 mm/V, paper Section 3.4); also the command's scale."""
-FORCE_N_PER_V = 1096.0
-"""Load cell gain, N/V (paper Section 3.4)."""
 NOISE_V = 0.002
 """RMS measurement noise of each transducer, V (paper Section 3.4)."""
-FORCE_LIMIT = 8900.0
-"""Actuator force capacity, N (paper Section 3.4); enforced by the rig layer, not the card."""
-STROKE = 7.0e-3
-"""Actuator stroke, +/- m (paper Section 3.4); enforced by the rig layer, not the card."""
-VELOCITY_LIMIT = 0.3
-"""Actuator velocity limit, m/s (300 mm/s, paper Section 3.4); enforced by the rig layer, not the card."""
 PACKAGE_GAIN = 1.0261
 """Gain the benchmark's MATLAB package puts on ``GP`` (not in the paper); ``HydraulicParams(gain=...)``."""
 STD_DEV = {"a3": 1.3, "b1": 3.3, "b2": 3.31e3, "ke": 5.0e4}
@@ -68,12 +54,7 @@ STATES = ("q", "dq", "force", "displacement", "velocity")
 displacement (m), velocity (m/s)."""
 OUTPUTS = ("displacement", "force")
 """Outputs of :func:`state_space`: displacement (m) and force on the specimen (N)."""
-AO_COMMAND = 0
-"""AO channel of the displacement command."""
-AI_DISPLACEMENT = 0
-"""AI channel of the displacement transducer."""
-AI_FORCE = 1
-"""AI channel of the load cell."""
+
 
 @dataclass(frozen=True)
 class HydraulicParams:

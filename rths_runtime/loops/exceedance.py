@@ -1,0 +1,171 @@
+"""The chance that a slow Gaussian wander pushes a known trajectory past a limit (Rice, moving barrier).
+
+The preflight's cart stroke is a deterministic part ``P(t)`` (the loop's
+computation on the reference response) plus the accelerometer noise's
+wander ``n(t)``, a stationary Gaussian process of rms ``sigma`` and rms
+rate ``sigma_dot``.  Adding the wander's own extreme over the whole run to
+``max |P|`` supposes that the extreme meets the motion's peak; the wander
+is slow (a few seconds of correlation) and the motion's largest peaks last
+a fraction of the run, so the honest statement is the expected number of
+crossings of the moving barriers ``L - P(t)`` (upward) and ``L + P(t)``
+(downward), Rice's formula for a barrier ``b(t)``::
+
+    E[N] = int sigma_dot psi(b'(t) / sigma_dot) phi(b(t) / sigma) / sigma dt,
+    psi(x) = phi(x) - x Q(x)
+
+(``phi`` the standard normal density, ``Q`` its tail), which bounds the
+probability that ``|P + n|`` reaches ``L``.  For ``P = 0`` it is the
+stationary count ``2 T nu0 exp(-L^2 / 2 sigma^2)`` of
+:func:`run_peak_factor`.  Standard library only.
+"""
+
+from __future__ import annotations
+
+import math
+
+__all__ = ["expected_crossings", "level_with_probability", "largest_scale_with_probability", "run_peak_factor"]
+
+_SQRT2PI = math.sqrt(2.0 * math.pi)
+
+
+def _psi(x):
+    """``phi(x) - x Q(x)``: the mean of ``(z - x)+`` for a standard normal ``z``."""
+    return math.exp(-0.5 * x * x) / _SQRT2PI - x * 0.5 * math.erfc(x / math.sqrt(2.0))
+
+
+def expected_crossings(path, dt, level, sigma, sigma_dot):
+    """Expected crossings of ``+/- level`` by ``path + n`` (``n`` Gaussian, stationary).
+
+    Parameters
+    ----------
+    path : sequence of float
+        The deterministic part ``P(t)``, one value per ``dt``.
+    dt : float
+        s between values.
+    level : float
+        The limit ``L`` (> 0), same unit as ``path``.
+    sigma, sigma_dot : float
+        rms of the wander and of its rate (per s).
+
+    Returns
+    -------
+    float
+        ``E[N]`` over both barriers (an upper bound on the probability of
+        reaching ``L``); ``inf`` where ``|P|`` itself reaches it.
+    """
+    if sigma <= 0.0:
+        return math.inf if max((abs(p) for p in path), default=0.0) >= level else 0.0
+    total = 0.0
+    prev = None
+    for p in path:
+        if abs(p) >= level:
+            return math.inf
+        if prev is not None:
+            rate = (p - prev) / dt
+            for b, db in ((level - p, -rate), (level + p, rate)):
+                total += sigma_dot * _psi(db / sigma_dot) * math.exp(-0.5 * (b / sigma) ** 2) / (_SQRT2PI * sigma)
+        prev = p
+    return total * dt
+
+
+def level_with_probability(path, dt, sigma, sigma_dot, probability, tol=1e-4):
+    """The smallest ``L`` that ``|path + n|`` reaches with at most ``probability`` (bisection on ``L``).
+
+    Parameters
+    ----------
+    path, dt, sigma, sigma_dot : sequence of float, float, float, float
+        As for :func:`expected_crossings`.
+    probability : float
+        Allowed expected number of crossings.
+    tol : float
+        Relative tolerance on ``L``.
+
+    Returns
+    -------
+    float
+    """
+    lo = max((abs(p) for p in path), default=0.0)
+    hi = lo + 12.0 * sigma + 1e-12
+    while expected_crossings(path, dt, hi, sigma, sigma_dot) > probability:
+        hi = lo + 2.0 * (hi - lo)
+    while hi - lo > tol * hi:
+        mid = 0.5 * (lo + hi)
+        if expected_crossings(path, dt, mid, sigma, sigma_dot) > probability:
+            lo = mid
+        else:
+            hi = mid
+    return hi
+
+
+def largest_scale_with_probability(path, dt, level, offset, sigma, sigma_dot, probability, tol=1e-4):
+    """The largest ``s`` with ``|s path| + offset`` plus the wander crossing ``level`` at most ``probability``.
+
+    Parameters
+    ----------
+    path : sequence of float
+        ``P(t)`` at scale 1 (it scales with the motion).
+    dt : float
+        s.
+    level : float
+        The allowed value.
+    offset : float
+        A bound that does not scale (friction mismatch): taken off the level.
+    sigma, sigma_dot, probability, tol : float
+        As for :func:`level_with_probability`.
+
+    Returns
+    -------
+    float
+        0 when the wander alone crosses, ``inf`` when nothing moves.
+    """
+    room = level - offset
+    if room <= 0.0 or expected_crossings([0.0, 0.0], dt, room, sigma, sigma_dot) * len(path) > probability:
+        return 0.0
+    peak = max((abs(p) for p in path), default=0.0)
+    if peak <= 0.0:
+        return math.inf
+    lo, hi = 0.0, room / peak
+
+    def ok(s):
+        return expected_crossings([s * p for p in path], dt, room, sigma, sigma_dot) <= probability
+
+    while hi - lo > tol * hi:
+        mid = 0.5 * (lo + hi)
+        if ok(mid):
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
+def run_peak_factor(h, fs, duration, confidence):
+    """Standard deviations a stationary Gaussian wander reaches over a run with the stated confidence.
+
+    Rice's formula: a process of rms ``sigma`` and rms rate ``sigma'`` crosses ``+/- u`` about ``2 T nu0
+    exp(-u^2 / 2 sigma^2)`` times in ``T`` s, ``nu0 = sigma' / (2 pi sigma)``; the level crossed with the
+    probability of ``confidence`` standard deviations of one Gaussian sample (0.27 % for 3) is returned, and
+    never less than ``confidence`` itself.
+
+    Parameters
+    ----------
+    h : sequence of float
+        Impulse response of the wander to the white noise (per sample).
+    fs : float
+        Hz.
+    duration : float
+        s of the run.
+    confidence : float
+        Standard deviations of the per-sample statement (:data:`CONFIDENCE`).
+
+    Returns
+    -------
+    float
+    """
+    s0 = sum(v * v for v in h)
+    s1 = sum((h[k] - h[k - 1]) ** 2 for k in range(1, len(h))) * fs * fs
+    if s0 <= 0.0:
+        return confidence
+    nu0 = math.sqrt(s1 / s0) / (2.0 * math.pi)
+    p = math.erfc(confidence / math.sqrt(2.0))
+    crossings = 2.0 * nu0 * duration / p
+    return max(confidence, math.sqrt(2.0 * math.log(crossings)) if crossings > 1.0 else confidence)
