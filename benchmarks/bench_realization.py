@@ -59,6 +59,7 @@ from rths_runtime.bundle import loads_test_bundle  # noqa: E402
 from rths_runtime.dsp import InstabilityDetector  # noqa: E402
 from rths_runtime.loops import (RealtimeSection, Realization2Step, ground_from_displacement, open_test_rig,  # noqa: E402
                                 run_loop, run_test, simulate_reference)
+from rths_runtime.loops.preflight import preflight  # noqa: E402
 from rths_runtime.loops.testrun import _Realization2Loop  # noqa: E402  (the loop step run_test runs)
 from rths_runtime.rig.drive import drive_voltage  # noqa: E402
 from rths_runtime.twin.card import TwinCard  # noqa: E402
@@ -237,6 +238,8 @@ def _measure():
         card = TwinCard(config="bottom", fs=FS, seed=0)
         # 2 s of bias averaging: with less the cart drifts to its stroke limit (docs/rths-loops.md)
         rig = R.Rig(card, "bottom", fs=FS, settle=2.0, gains=bundle.rig_gains())
+        # scaled as a lab runs it: within what the preflight accepts for this settle
+        xg60 = xg60 * min(1.0, 0.9 * preflight(bundle, xg60.tolist(), settle=2.0).max_scale)
         t0 = time.perf_counter()
         summary = run_test(rig, bundle, xg60, recorder=tmp / "r2.rec")
         wall = time.perf_counter() - t0
