@@ -5,8 +5,8 @@ Run: ``python benchmarks/bench_hydraulic.py`` (from the repository root).
 Workloads:
 
 * the compensator step the runtime runs per sample on the actuator
-  (:class:`rths_runtime.loops.actuator.ActuatorStep`): a 10th-order feed-forward
-  (5 second-order sections, the order ``rths compensate --feedback`` exports)
+  (:class:`rths_runtime.loops.actuator.ActuatorStep`): a 20th-order feed-forward
+  (10 second-order sections, the order ``rths compensate`` exports for the actuator: 20 Laguerre functions)
   on the desired displacement plus a 3rd-order feedback (2 sections) on the
   tracking error.  Target: under 10 % of the 244 us period.  Baseline,
   measured in the same run: the same two recursions written per sample with
@@ -47,7 +47,7 @@ class _S:
 
 
 def _filters():
-    ff = signal.butter(10, 200.0, fs=FS, output="sos")
+    ff = signal.butter(20, 200.0, fs=FS, output="sos")
     fb = signal.butter(3, 150.0, fs=FS, output="sos")
     return ff, fb
 
@@ -114,7 +114,7 @@ def rows():
     loop, card, out = run_loop_cost()
     target_step = 0.1 * PERIOD_US
     return [
-        {"name": "FF (5 SOS) + FB (2 SOS) step per sample at 4096 Hz, runtime (baseline: numpy per-sample)",
+        {"name": "FF (10 SOS) + FB (2 SOS) step per sample at 4096 Hz, runtime (baseline: numpy per-sample)",
          "target": f"< {target_step:.1f} us", "measured": t_rt * 1e6, "unit": "us", "baseline": t_np * 1e6,
          "ratio": t_rt / t_np, "met": t_rt * 1e6 < target_step},
         {"name": "max |runtime FF+FB - scipy.sosfilt|", "target": "< 1e-12", "measured": err, "unit": "m",

@@ -238,8 +238,8 @@ def _measure():
         card = TwinCard(config="bottom", fs=FS, seed=0)
         # 2 s of bias averaging: with less the cart drifts to its stroke limit (docs/rths-loops.md)
         rig = R.Rig(card, "bottom", fs=FS, settle=2.0, gains=bundle.rig_gains())
-        # scaled as a lab runs it: within what the preflight accepts for this settle
-        xg60 = xg60 * min(1.0, 0.9 * preflight(bundle, xg60.tolist(), settle=2.0).max_scale)
+        # scaled as a lab runs it: the largest scale the preflight accepts for this settle (it solves for it)
+        xg60 = xg60 * min(1.0, preflight(bundle, xg60.tolist(), settle=2.0).max_scale)
         t0 = time.perf_counter()
         summary = run_test(rig, bundle, xg60, recorder=tmp / "r2.rec")
         wall = time.perf_counter() - t0

@@ -95,7 +95,7 @@ def build_test_bundle(realization, building, split, fs=_rig.DEFAULT_RATE, *, del
                       drift_hz=DEFAULT_DRIFT_HZ, mass_lead_gain=1.3, mass_loop_gain=MASS_LOOP_GAIN,
                       mass_sensor_spread=MASS_SENSOR_SPREAD, sensor_zeta=0.7, cart_velocity="command", limits=None,
                       detector=None, provenance=None, sources=None, sensor_gain=None, uncertainty=None,
-                      force_loop=False, force_loop_hz=FORCE_LOOP_HZ, cart_sensor_delay=None):
+                      force_loop=False, force_loop_hz=FORCE_LOOP_HZ, cart_sensor_delay=None, cart_sensor_gain=None):
     """Whole-test bundle document for Realization 1 or 2 from design objects.
 
     Parameters
@@ -184,7 +184,16 @@ def build_test_bundle(realization, building, split, fs=_rig.DEFAULT_RATE, *, del
         R2: that loop's crossover, Hz.
     cart_sensor_delay : float, optional
         R2: the cart accelerometer's delay, s; default the floor
-        accelerometer's (``delays.sensor``: the same sensor type).
+        accelerometer's (``delays.sensor``: the same sensor type).  Identify
+        it with :func:`rths_design.sysid.cart.cart_accelerometer_fit`.
+    cart_sensor_gain : float, optional
+        R2, force loop: the cart accelerometer's sensitivity relative to its
+        nominal one (:func:`rths_design.sysid.cart.cart_accelerometer_fit`);
+        default 1.  The loop tracks ``m_AMD`` times that reading, so a
+        sensitivity 1.7 % high applies a force 1.7 % low (the twin's unit
+        2 without sensor noise: 27 % NRMSE against 9 %): the loop's reference sections are scaled
+        by it and its controller by its inverse, which is the reading divided
+        by the sensitivity (the runtime is unchanged).
 
     Returns
     -------
@@ -306,10 +315,25 @@ def build_test_bundle(realization, building, split, fs=_rig.DEFAULT_RATE, *, del
                 "velocity": cart_velocity}
     if force_loop:  # the applied force m_AMD cart1_acc tracks the commanded one (compensation/force_loop.py)
         c_delay = d["sensor"] if cart_sensor_delay is None else float(cart_sensor_delay)
+        c_gain = 1.0 if cart_sensor_gain is None else float(cart_sensor_gain)
+        if not (math.isfinite(c_gain) and 0.5 < c_gain < 2.0):
+            raise InputError(f"cart_sensor_gain: the cart accelerometer's sensitivity relative to its nominal must "
+                             f"be a number in (0.5, 2), got {cart_sensor_gain!r}")
         cart_doc["force_loop"] = force_loop_entry(
             drive, m_amd, c_delay, fs, crossover_hz=force_loop_hz, sensor_zeta=sensor_zeta,
             source={"source": "given", "argument": "cart_sensor_delay"} if cart_sensor_delay is not None else
             {"source": "delays.sensor", "note": "the floor accelerometer's delay (the cart carries the same type)"})
+        loop = cart_doc["force_loop"]
+        # the reading divided by the sensitivity: the reference (what the reading should be) times g, C over g
+        loop["reference"][0][:3] = [c_gain * b for b in loop["reference"][0][:3]]
+        loop["controller"][0][:3] = [b / c_gain for b in loop["controller"][0][:3]]
+        loop["sensor_gain"] = c_gain
+        srcs.setdefault("cart.force_loop.sensor_delay", {"source": "given", "argument": "cart_sensor_delay"}
+                        if cart_sensor_delay is not None else
+                        {"source": "derived", "from": "delays.sensor (the floor accelerometer's: the same type)"})
+        srcs.setdefault("cart.force_loop.sensor_gain", {"source": "given", "argument": "cart_sensor_gain"}
+                        if cart_sensor_gain is not None else
+                        {"source": "nominal", "note": "the cart accelerometer's nominal sensitivity (gain 1)"})
     params = {"m2": float(m[1]), "m_amd": m_amd, "dm": dm, "p": p, "m1_reference": float(m[0]),
               "table_acc_ff": acc_ff, "sensor_gain": s_gain}
     prov["neutral_gain"] = gain
@@ -387,8 +411,12 @@ def _default_sources(realization, delay_keys, have_cart, have_cart_mass, fs):
     return out
 
 
+#: Realization 2 keys of ``provenance.sources`` present only with the force loop (its cart accelerometer).
+FORCE_LOOP_KEYS = ("cart.force_loop.sensor_delay", "cart.force_loop.sensor_gain")
+
+
 def _check_sources(sources, realization):
-    known = physical_keys(realization)
+    known = physical_keys(realization) + (FORCE_LOOP_KEYS if realization == 2 else ())
     out = {}
     for key, entry in (sources or {}).items():
         if key not in known:

@@ -49,7 +49,7 @@ from rths_runtime.loops.playcheck import check_command_range, check_filter_role,
 
 __all__ = ["main", "build_parser", "ArgumentParser", "declare_files", "check_files", "add_run_options", "prepare", "execute", "finish", "summary_text",
            "load_cart_drive", "describe_compensator", "check_cart_drive", "user_errors", "run_cli", "stated_warnings", "EXIT_INPUT", "EXIT_TRIPPED", "EXIT_INTERRUPTED",
-           "CART_DRIVE_SCHEMA"]
+           "CART_DRIVE_SCHEMA", "emit"]
 
 #: Exit code of bad input (one line on stderr, nothing run).
 EXIT_INPUT = 2
@@ -172,6 +172,8 @@ def execute(command, args):
     if is_actuator_spec(args.rig):  # a servo-hydraulic actuator: its own channels, interlocks, compensator
         if getattr(args, "bundle", None):
             raise CommandError(f"--bundle: the whole-test bundles run on the shake table, not on {args.rig}")
+        for path in (getattr(args, "compensator", None) or [])[:1]:  # what it was designed to do, before it runs
+            print(describe_compensator(_actuator_compensator(path, command.fs)), file=sys.stderr)
         return execute_actuator(command, args)
     if getattr(args, "bundle", None):
         return _execute_test(command, args)
@@ -250,6 +252,15 @@ def apply_compensator(command, path):
     return {"path": str(path), "filter": name, "command": target, "tolerance": tolerance}
 
 
+def _actuator_compensator(path, fs):
+    """What :func:`describe_compensator` needs of an actuator's compensator bundle (its tolerance record)."""
+    comp = load_bundle(path, fs=fs)
+    name = next((n for n, f in comp.filters.items() if f.input.get("name") == "act_cmd"), next(iter(comp.filters)))
+    design = comp.filters[name].provenance.get("design") or {}
+    kind = "feed-forward + feedback" if len(comp.filters) > 1 else "feed-forward"
+    return {"path": str(path), "filter": name, "command": f"actuator ({kind})", "tolerance": design.get("tolerance")}
+
+
 def describe_compensator(applied):
     """One line on a loaded compensator: its predicted band error against its tolerance, met or accepted.
 
@@ -303,6 +314,8 @@ def load_cart_drive(path):
         raise CommandError(f"{source}: not valid JSON ({exc})") from None
     if not isinstance(d, dict) or d.pop("schema", None) != CART_DRIVE_SCHEMA:
         raise CommandError(f"{source}: not an rths cart drive model (expected schema '{CART_DRIVE_SCHEMA}')")
+    d.pop("uncertainty", None)  # the fit's reported spreads: the design's bundle step reads them
+    d.pop("accelerometers", None)  # the cart and floor accelerometers rths cart fitted: rths bundle reads them
     try:
         return check_cart_drive(d)
     except CommandError as exc:
@@ -431,7 +444,22 @@ def finish(args, summary, prog, emit):
     return 0
 
 
-def _emit(args, summary, text):
+def emit(args, summary, text=None):
+    """Print ``summary`` as JSON when ``--json`` was given, else ``text`` (both ``rths`` and the runtime's CLI).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Parsed arguments of the subcommand; JSON is printed when it has a
+        true ``json`` attribute.
+    summary : dict
+        Machine-readable result, printed as indented strict JSON on stdout
+        (:func:`rths_runtime.jsonio.jsonable`: numpy scalars and arrays become
+        plain numbers and lists, complex numbers ``[real, imag]``, NaN and inf
+        ``null``).
+    text : str, optional
+        Human-readable result, printed otherwise (nothing when None or empty).
+    """
     if getattr(args, "json", False):
         from rths_runtime.jsonio import dumps
 
@@ -499,7 +527,7 @@ def run_cli(parser, argv, prog, errors=()):
 
 
 def _run(args):
-    return finish(args, execute(prepare(args), args), "rths_runtime run", _emit)
+    return finish(args, execute(prepare(args), args), "rths_runtime run", emit)
 
 
 def main(argv=None):

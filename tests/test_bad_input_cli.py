@@ -165,7 +165,7 @@ def test_missing_arguments_are_one_line(command, data, capsys):
 VALID = {
     "building": ["building", "@frf.json", "--stories", "2", "--mass", "2", "1.6"],
     "bundle": ["bundle", "--realization", "1", "--building", "@building.json", "--split", "1", "-o", "@x.json"],
-    "cart": ["cart", "@cartrun.npz", "-o", "@x.json"],
+    "cart": ["cart", "@cartrun.npz", "--mass", "0.65", "-o", "@x.json"],
     "compensate": ["compensate", "@fit.json", "--fs", "1000", "--band", "0", "10", "-o", "@x.json"],
     "evaluate": ["evaluate", "@rec.npz", "--reference", "@rec.npz"],
     "excite": ["excite", "blwn", "--duration", "10", "-o", "@x.npz"],
@@ -200,7 +200,7 @@ FIT_ARGS = ["fit", "@frf.json", "--zeros", "0", "--poles", "4", "--outputs", "fl
 COMP_ARGS = ["compensate", "@fit.json", "--fs", "1000", "--band", "0", "10", "-o", "@x.json"]
 BUNDLE_ARGS = ["bundle", "--realization", "1", "--building", "@building.json", "--split", "1", "-o", "@x.json"]
 RUN_ARGS = ["run", "--rig", "twin:table", "--excitation", "@exc.npz", "-o", "@x.rec"]
-CART_ARGS = ["cart", "@cartrun.npz", "-o", "@x.json"]
+CART_ARGS = ["cart", "@cartrun.npz", "--mass", "0.65", "-o", "@x.json"]
 
 
 @pytest.mark.parametrize("argv, fragments", [
@@ -258,7 +258,7 @@ SAME = {
     "bundle": ["bundle", "--realization", "1", "--building", "@building.json", "--split", "1", "-o",
                "@building.json"],
     "bundle-compensator": BUNDLE_ARGS[:-2] + ["--compensator", "table=@comp.json", "-o", "@comp.json"],
-    "cart": ["cart", "@cartrun.npz", "-o", "@cartrun.npz"],
+    "cart": ["cart", "@cartrun.npz", "--mass", "0.65", "-o", "@cartrun.npz"],
     "motion": ["motion", "@motion.txt", "-o", "@motion.txt"],
     "run": ["run", "--rig", "twin:table", "--excitation", "@exc.npz", "-o", "@exc.npz"],
     "run-compensator": RUN_ARGS[:-2] + ["--compensator", "@comp.json", "-o", "@comp.json"],
@@ -314,7 +314,7 @@ INPUTS = {
     "motion": ["motion", "PATH"],
     "run": ["run", "--rig", "twin:table", "--excitation", "PATH", "-o", "@x.rec"],
     "bundle": ["bundle", "--realization", "1", "--building", "PATH", "--split", "1", "-o", "@x.json"],
-    "cart": ["cart", "PATH", "-o", "@x.json"],
+    "cart": ["cart", "PATH", "--mass", "0.65", "-o", "@x.json"],
     "run-cart": ["run", "--rig", "twin:bottom", "--excitation", "@drive.npz", "--cart", "PATH", "-o", "@x.rec"],
 }
 

@@ -12,7 +12,7 @@ import json
 
 import pytest
 
-from rths_design.bundles import CART_MASS_TOLERANCE, SOURCE_KINDS, build_test_bundle, physical_keys
+from rths_design.bundles import CART_MASS_TOLERANCE, FORCE_LOOP_KEYS, SOURCE_KINDS, build_test_bundle, physical_keys
 from rths_design.cli import main
 from rths_design.errors import InputError
 from rths_design.sysid.building import ShearBuilding
@@ -44,6 +44,8 @@ def _fitted_cart(mass):
 def _assert_every_number_has_a_source(doc):
     srcs = doc["provenance"]["sources"]
     keys = set(physical_keys(doc["realization"]))
+    if doc.get("cart", {}).get("force_loop"):  # the cart accelerometer the force loop reads
+        keys |= set(FORCE_LOOP_KEYS)
     assert set(srcs) == keys
     assert set(doc["parameters"]) <= keys
     assert {f"delays.{k}" for k in doc["delays"]} <= keys
@@ -183,7 +185,23 @@ def test_cli_bundle_names_every_source(files, capsys):
     assert srcs["p"] == {"source": "given", "option": "--floor-mass"}
     assert srcs["m_amd"]["option"] == "--cart-mass" and srcs["m_amd"]["fit_mass"]["kg"] == 0.65
     assert srcs["m2"] == dict(srcs["stories"]) and srcs["m2"]["fit"] == str(files / "building.json")
-    assert srcs["delays.sensor"] == {"source": "identified", "record": str(rec), "fit": "delays_from_record"}
+    # a CART.json without the accelerometers block: floor 1's delay is the table accelerometer's, assumed, said
+    # so; and no force loop unless asked for, since its cart accelerometer would be assumed too
+    assert srcs["delays.sensor"] == {"source": "identified", "record": str(rec), "fit": "delays_from_record",
+                                     "note": srcs["delays.sensor"]["note"]}
+    assert "assumed for floor 1" in srcs["delays.sensor"]["note"]
+    assert "force_loop" not in doc["cart"]
+    assert _bundle(files, "--delays-from", str(rec), "--floor-mass", str(WEIGHED["floor"]), "--cart-mass",
+                   "0.652", "--cart", str(files / "cart.json"), "--force-loop") == 0
+    summary = json.loads(capsys.readouterr().out)
+    doc = json.loads((files / "r2.json").read_text())
+    _assert_every_number_has_a_source(doc)
+    srcs = doc["provenance"]["sources"]
+    # asked for on an unidentified cart accelerometer: the floor's delay and the nominal sensitivity, said so
+    assert srcs["cart.force_loop.sensor_gain"]["source"] == "nominal"
+    assert srcs["cart.force_loop.sensor_delay"]["source"] == "derived"
+    assert doc["cart"]["force_loop"]["sensor_gain"] == 1.0
+    assert doc["cart"]["force_loop"]["sensor_delay"] == doc["delays"]["sensor"]
     assert all(srcs[f"cart.{k}"] == {"source": "identified", "fit": str(files / "cart.json")}
                for k in ("force_per_volt", "damping", "coulomb"))
     # what is left nominal is said (the card's documented latency among it); nothing weighed, fitted or
@@ -210,3 +228,76 @@ def test_cli_text_says_what_is_nominal(files, capsys):
                  "0.65", "-o", str(files / "r2n.json")]) == 0
     text = capsys.readouterr().out
     assert "nominal" in text and "cart.force_per_volt: Quanser AMD-2 datasheet" in text
+
+
+#: What ``rths cart`` writes when its record reads the cart's and the floor's accelerometers
+#: (``cart_accelerometer_fit``): numbers unlike the table's delay, so that each one's use shows.
+ACCELEROMETERS = {"gain": 1.012, "delay": 0.0043, "floor_delay": 0.0049, "rms_residual": 0.009,
+                  "band_hz": [0.5, 10.0], "fit": "cart_accelerometer_fit", "record": "drive.rec",
+                  "cart_channel": "cart1_acc", "floor_channel": "floor1_acc"}
+
+
+@pytest.fixture(scope="module")
+def fitted_cart(files):
+    cart = _fitted_cart(0.65)
+    cart.accelerometers = dict(ACCELEROMETERS)
+    cart.to_json(files / "cart_acc.json")
+    return files / "cart_acc.json"
+
+
+def test_cli_bundle_uses_the_cart_accelerometers_fit(files, fitted_cart, capsys):
+    rec = files / "blwn_top.rec"
+    assert _bundle(files, "--delays-from", str(rec), "--floor-mass", str(WEIGHED["floor"]), "--cart",
+                   str(fitted_cart)) == 0
+    capsys.readouterr()
+    doc = json.loads((files / "r2.json").read_text())
+    _assert_every_number_has_a_source(doc)
+    srcs = doc["provenance"]["sources"]
+    entry = {"source": "identified", "fit": str(fitted_cart), "method": "cart_accelerometer_fit",
+             "record": "drive.rec"}
+    # floor 1's own delay replaces the table accelerometer's; the force loop reads the fitted cart accelerometer
+    assert doc["delays"]["sensor"] == ACCELEROMETERS["floor_delay"]
+    assert srcs["delays.sensor"] == dict(entry, channel="floor1_acc")
+    loop = doc["cart"]["force_loop"]
+    assert loop["sensor_delay"] == ACCELEROMETERS["delay"] and loop["sensor_gain"] == ACCELEROMETERS["gain"]
+    assert srcs["cart.force_loop.sensor_delay"] == srcs["cart.force_loop.sensor_gain"] == dict(entry,
+                                                                                              channel="cart1_acc")
+    assert doc["provenance"]["accelerometers"]["cart"] == str(fitted_cart)
+    # the same bundle as the API builds with those numbers (what rths_design.workflows.matrix.identify_unit passes)
+    api = _r2(delays={"sensor": ACCELEROMETERS["floor_delay"]}, cart=CartDriveModel.from_json(fitted_cart),
+              cart_mass=None, force_loop=True, cart_sensor_delay=ACCELEROMETERS["delay"],
+              cart_sensor_gain=ACCELEROMETERS["gain"])
+    for key in ("delays", "parameters", "cart", "compensators", "numerical"):
+        assert doc[key] == api[key], key
+
+
+def test_cli_bundle_force_loop_option_and_precedence(files, fitted_cart, capsys):
+    base = ["--floor-mass", str(WEIGHED["floor"]), "--cart", str(fitted_cart)]
+    # --no-force-loop: the feed-forward alone; floor 1's fitted delay is still the loop's sensor delay
+    assert _bundle(files, *base, "--no-force-loop") == 0
+    capsys.readouterr()
+    doc = json.loads((files / "r2.json").read_text())
+    _assert_every_number_has_a_source(doc)
+    assert "force_loop" not in doc["cart"] and doc["delays"]["sensor"] == ACCELEROMETERS["floor_delay"]
+    # a delay given on the command line wins over the fit
+    assert _bundle(files, *base, "--delay", "sensor=0.0045") == 0
+    capsys.readouterr()
+    doc = json.loads((files / "r2.json").read_text())
+    assert doc["delays"]["sensor"] == 0.0045
+    assert doc["provenance"]["sources"]["delays.sensor"] == {"source": "given", "option": "--delay sensor"}
+    assert doc["cart"]["force_loop"]["sensor_delay"] == ACCELEROMETERS["delay"]
+    # Realization 1 has no force loop
+    assert main(["bundle", "--realization", "1", "--building", str(files / "building.json"), "--split", "1",
+                 "--delay", "sensor=0.004", "--force-loop", "-o", str(files / "r1.json")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "--force-loop: only Realization 2" in err
+
+
+@pytest.mark.parametrize("key, value", [("gain", 3.0), ("delay", -0.001), ("floor_delay", "fast"),
+                                        ("floor_delay", None)])
+def test_cli_bundle_refuses_a_damaged_accelerometers_block(files, capsys, key, value):
+    d = dict(_fitted_cart(0.65).to_dict(), accelerometers=dict(ACCELEROMETERS, **{key: value}))
+    (files / "cart_bad.json").write_text(json.dumps(d))
+    assert _bundle(files, "--floor-mass", str(WEIGHED["floor"]), "--cart", str(files / "cart_bad.json")) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and f"accelerometers.{key}" in err and "Traceback" not in err

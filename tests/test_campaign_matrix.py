@@ -102,10 +102,28 @@ def test_accelerometer_gains_find_the_units_sensitivities(matrix_dir):
         assert unit["gains"][ch] == pytest.approx(g, rel=5e-4), ch
 
 
-def _cell(seed, motion, folder):
+def test_cart_drive_record_finds_the_units_cart_and_floor_accelerometers(matrix_dir):
+    """The cart accelerometer's sensitivity and delay and floor 1's own delay, against the twin's (its truth).
+
+    The table accelerometer's delay, which Realization 2 used for floor 1 before, is 0.38 ms off on this unit
+    (0.62 ms on unit 2): the fit must do better than that by an order of magnitude.
+    """
+    from rths_design.workflows.matrix import VARIATION, identify_unit
+    from rths_runtime.twin.card import TwinCard
+
+    unit = identify_unit(1, matrix_dir / "unit1", log=lambda s: None)
+    p = TwinCard(config="bottom", seed=1, variation=VARIATION).params
+    acc = unit["accelerometers"]
+    assert acc["gain"] == pytest.approx(p.cart_accel_gain[0], rel=1e-3)
+    assert acc["delay"] == pytest.approx(2 * p.cart_accel_zeta[0] / (2 * np.pi * p.cart_accel_bandwidth[0]), abs=5e-5)
+    assert acc["floor_delay"] == pytest.approx(2 * p.accel_zeta[1] / (2 * np.pi * p.accel_bandwidth[1]), abs=5e-5)
+    assert unit["r2"].delays["sensor"] == acc["floor_delay"]
+
+
+def _cell(seed, motion, folder, realizations=("r1", "r2")):
     from rths_design.workflows.matrix import run_cell
 
-    return run_cell(seed, motion, folder, log=lambda s: None)
+    return run_cell(seed, motion, folder, realizations=realizations, log=lambda s: None)
 
 
 def _assert_r1(cell):
@@ -117,7 +135,7 @@ def _assert_r1(cell):
 
 def test_realization1_on_another_unit(matrix_dir):
     """The default run's cell: unit 1, motion 0; Realization 1 within 5 % on both floors, accelerometers."""
-    _assert_r1(_cell(1, 0, matrix_dir))
+    _assert_r1(_cell(1, 0, matrix_dir, ("r1",)))
 
 
 @pytest.mark.long
@@ -125,13 +143,14 @@ def test_realization1_on_another_unit(matrix_dir):
 @pytest.mark.parametrize("motion", MOTIONS)
 @pytest.mark.parametrize("seed", UNITS)
 def test_realization1_matrix(seed, motion, tmp_path_factory):
-    _assert_r1(_cell(seed, motion, tmp_path_factory.getbasetemp() / "matrix"))
+    _assert_r1(_cell(seed, motion, tmp_path_factory.getbasetemp() / "matrix", ("r1",)))
 
 
 @pytest.mark.long
 @matrix
-@pytest.mark.xfail(strict=True, reason="issue 12, not reached yet: Realization 2 on a varied unit is 15-20 % "
-                                       "(docs/workflow.md, the test matrix); its pre-run check still refuses")
+@pytest.mark.xfail(strict=True, reason="issue 12, not reached yet: Realization 2 on a varied unit is 15-30 % at the "
+                                       "scales its pre-run check accepts, the accelerometers' noise dominating "
+                                       "(docs/workflow.md, the test matrix)")
 @pytest.mark.parametrize("seed", UNITS[:1])
 def test_realization2_matrix(seed, tmp_path_factory):
     cell = _cell(seed, 0, tmp_path_factory.getbasetemp() / "matrix")

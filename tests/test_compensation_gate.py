@@ -245,3 +245,33 @@ def test_bundle_records_the_verdict_and_rths_run_prints_it(tmp_path, capsys):
                  str(out), "-o", str(tmp_path / "x.rec")]) == 0
     line = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("compensator ")]
     assert line and f"predicted {rec['predicted']['gain_db']:.2f} dB" in line[0] and line[0].endswith("met")
+
+
+def test_the_margin_is_the_fits_error_over_the_band(tmp_path, capsys):
+    """A fit 3 dB off at 20 Hz, 0.01 dB / 0.05 deg off inside 0-10 Hz: the gate's margin is the band's."""
+    import control as ct
+
+    from rths_design.compensation.gate import fit_band_error
+
+    w = 2 * math.pi * 32.0
+    G, tau = ct.tf([0.0025 * w * w, w * w], [1.0, 2 * 0.78 * w, w * w]), 0.003
+    f = np.linspace(0.5, 25.0, 50)
+    db = np.where(f <= 10.0, 0.01 * np.sin(f), 3.0)
+    deg = np.where(f <= 10.0, -0.05 * np.cos(f), 18.0)
+    report = {"max_db": 3.0, "max_deg": 18.0,
+              "errors": {"freq_hz": f.tolist(), "gain_db": db.tolist(), "phase_deg": deg.tolist()}}
+    inside = f <= 10.0
+    assert fit_band_error(report, BAND) == (float(np.abs(db[inside]).max()), float(np.abs(deg[inside]).max()))
+    assert fit_band_error(report, (0.0, 30.0)) == (3.0, 18.0)  # beyond the fitted frequencies: the whole band's
+    assert fit_band_error({"max_db": 3.0, "max_deg": 18.0}, BAND) == (3.0, 18.0)
+    codes = {}
+    for name, rep in (("with", report), ("without", {"max_db": 3.0, "max_deg": 18.0})):
+        fit = tmp_path / f"fit_{name}.json"
+        fit.write_text(json.dumps({"schema": "rths.fit/1", "num": [float(v) for v in G.num[0][0]],
+                                   "den": [float(v) for v in G.den[0][0]], "delay": tau, "band": [0.5, 25.0],
+                                   "input": "table_cmd", "output": "table_pos", "report": rep}))
+        codes[name], summary, err = _compensate(capsys, fit, 1000.0, BAND, tmp_path / f"c_{name}.json",
+                                                "--method", "convex")
+        if name == "with":
+            assert summary["design"]["tolerance"]["model_margin"]["gain_db"] == pytest.approx(np.abs(db[inside]).max())
+    assert codes == {"with": 0, "without": 2}

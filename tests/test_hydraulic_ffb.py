@@ -125,7 +125,12 @@ def test_the_step_runs_feedforward_and_feedback_per_sample_as_scipy_does():
 
 @pytest.fixture(scope="module")
 def session(tmp_path_factory):
-    """excite, run, frf, fit, compensate --feedback, verifying run, frf: the CLI at 4096 Hz (cached per module)."""
+    """excite, run, frf, fit, compensate (DEFAULT options), verifying run, frf: the CLI at 4096 Hz (cached per module).
+
+    Issue 13's first Done-when line: the default ``rths compensate`` delivers a compensator that meets
+    0.5 dB / 3 deg over 0-20 Hz (here the feed-forward plus feedback, since the feed-forward alone cannot
+    within its ceiling) or says it cannot; the tests below judge it on the twin and in the benchmark loop.
+    """
     d = tmp_path_factory.mktemp("hydraulic")
     steps = [
         ("excite", "blwn", "--duration", "60", "--fs", "4096", "--cutoff", "100", "--rms", "8", "--highpass", "8",
@@ -135,7 +140,7 @@ def session(tmp_path_factory):
          "-o", "frf.json"),
         ("fit", "frf.json", "--zeros", "0", "--poles", "5", "--delay", "auto", "--band", "0.5", "80", "-o",
          "fit.json"),
-        ("compensate", "fit.json", "--fs", "4096", "--band", "0", "20", "--feedback", "-o", "ffb.json", "--json"),
+        ("compensate", "fit.json", "--fs", "4096", "--band", "0", "20", "-o", "ffb.json", "--json"),
         ("excite", "blwn", "--duration", "60", "--fs", "4096", "--cutoff", "20", "--rms", "0.7", "--highpass", "3",
          "--seed", "1", "--channel", "act_cmd", "-o", "verify.npz"),
         ("run", "--rig", "twin:hydraulic", "--excitation", "verify.npz", "--compensator", "ffb.json", "-o",
@@ -149,6 +154,8 @@ def session(tmp_path_factory):
         assert proc.returncode == 0, f"rths {' '.join(args)}: {proc.stderr}"
         if args[0] == "compensate":
             out["compensate"] = json.loads(proc.stdout)
+        if args[0] == "run" and "--compensator" in args:
+            out["run_stderr"] = proc.stderr
     return out
 
 
@@ -169,12 +176,53 @@ def test_cli_design_meets_the_tolerance_predicted_and_measured(session):
     assert gain <= 0.5 and phase <= 3.0
 
 
+def test_default_design_says_what_it_chose_and_why_and_rths_run_prints_it(session):
+    from rths_runtime.bundle import load_bundle
+
+    summary = session["compensate"]
+    choice = summary["choice"]
+    # the feed-forward alone misses the tolerance within its ceiling: the bundle says so, with its figures
+    assert choice["chosen"] == "feedforward+feedback" and choice["tolerance_met"] is True
+    ff_only = choice["feedforward_only"]
+    assert ff_only["met"] is False and ff_only["predicted"]["phase_deg"] > 3.0
+    # the automatic trade-off: the least bound meeting the tolerance, up to the ceiling
+    trade = summary["tradeoff"]
+    assert trade["bound_source"] == "automatic" and trade["bound_db"] <= trade["ceiling_db"]
+    below = [p for p in trade["front"] if p["bound_db"] < trade["bound_db"]]
+    assert below and not any(p["meets"] for p in below)
+    b = load_bundle(session["dir"] / "ffb.json", fs=FS)
+    assert b.provenance["choice"]["chosen"] == "feedforward+feedback"
+    tol = b.filters["act_cmd"].provenance["design"]["tolerance"]
+    assert tol["met"] is True and tol["accepted"] is False
+    p = tol["predicted"]
+    line = [ln for ln in session["run_stderr"].splitlines() if ln.startswith("compensator ")]
+    assert line and f"predicted {p['gain_db']:.2f} dB / {p['phase_deg']:.2f} deg" in line[0]
+    assert "feed-forward + feedback" in line[0] and line[0].endswith("met")
+
+
 def test_cli_feedback_refuses_an_unreachable_tolerance(session):
     d = session["dir"]
     proc = _rths("compensate", "fit.json", "--fs", "4096", "--band", "0", "20", "--feedback", "--max-hf-gain", "6",
                  "-o", "tight.json", cwd=d)
-    assert proc.returncode == 2 and "misses the tolerance" in proc.stdout
+    assert proc.returncode == 2 and "misses the tolerance" in proc.stderr and "would reach it: --max-hf-gain" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr
     assert not (d / "tight.json").exists()
+
+
+def test_default_refuses_in_one_line_with_what_each_design_reaches(session):
+    d = session["dir"]
+    proc = _rths("compensate", "fit.json", "--fs", "4096", "--band", "0", "20", "--max-hf-gain", "16",
+                 "-o", "tight.json", cwd=d)
+    assert proc.returncode == 2 and not (d / "tight.json").exists()
+    first = proc.stderr.splitlines()[0]
+    assert first.startswith("rths compensate: error: no design meets the tolerance 0.5 dB / 3 deg over 0-20 Hz")
+    assert "feed-forward alone: " in first and "feed-forward plus feedback: " in first
+    assert "--max-hf-gain" in first and "(with feedback)" in first
+    # the feed-forward alone on request: refused, with its own figures
+    proc = _rths("compensate", "fit.json", "--fs", "4096", "--band", "0", "20", "--no-feedback", "-o", "ff.json",
+                 cwd=d)
+    assert proc.returncode == 2 and not (d / "ff.json").exists()
+    assert "outside the tolerance" in proc.stderr.splitlines()[0]
 
 
 def _controller(session):

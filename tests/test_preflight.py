@@ -9,6 +9,7 @@ that spread (``uncertainty.response``).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -23,8 +24,8 @@ from rths_design.sysid.cart import CartDriveModel
 from rths_runtime.bundle import loads_test_bundle
 from rths_runtime.errors import TestError
 from rths_runtime.loops import open_test_rig, run_test
-from rths_runtime.loops.preflight import (CONFIDENCE, PREFLIGHT_MARGIN, check_test_feasible, preflight,
-                                          run_peak_factor)
+from rths_runtime.loops.preflight import (CONFIDENCE, PREFLIGHT_MARGIN, SCALE_RTOL, check_test_feasible,
+                                          preflight, run_peak_factor)
 
 FS = 1000.0
 #: Twin's accelerometer noise, m/s^2 rms per sample (0.002 V at 1 g/V): what rths bundle --noise-from reads.
@@ -36,11 +37,12 @@ def _building():
     return ShearBuilding(masses=[3.18, 2.50], stiffness=[470.0, 630.0], damping=[1.4, 0.75])
 
 
-def _bundle(washout_hz=0.2, noise=TWIN_NOISE):
+def _bundle(washout_hz=0.2, noise=TWIN_NOISE, coulomb=0.0):
     # the building is near the twin's, not identified on the varied unit it runs on: its response spread is
     # stated as such (30 %: the unit's stiffnesses and masses vary by up to 10 %, its modes by about 5 %)
+    cart = dataclasses.replace(CartDriveModel.nominal(n_weights=2), coulomb=coulomb)
     doc = build_test_bundle(2, _building(), 1, FS, delays={"sensor": 0.0045}, compensators={"mass": "auto"},
-                            cart=CartDriveModel.nominal(n_weights=2), rig_floor_mass=1.85, cart_mass=0.65,
+                            cart=cart, rig_floor_mass=1.85, cart_mass=0.65,
                             washout_hz=washout_hz, uncertainty={"accel_noise": noise, "response": 0.3})
     return loads_test_bundle(json.dumps(doc))
 
@@ -82,6 +84,75 @@ def test_refusal_names_the_largest_passing_scale():
     for name in ("table_stroke", "cart_stroke", "cart_voltage", "floor1_acc"):
         assert name in text
     assert "REFUSED" in text
+
+
+def test_the_scale_returned_is_the_largest_that_passes():
+    # the cart stroke binds: the row that is not linear in the motion (the friction mismatch saturates), so
+    # the largest passing scale is solved for, not extrapolated from the motion's own prediction
+    bundle = _bundle()
+    x = _motion(3)
+    plan = preflight(bundle, x.tolist())
+    assert plan.binding == "cart_stroke" and 0 < plan.max_scale < math.inf
+    scale = plan.max_scale
+    at = preflight(bundle, (x * scale).tolist())
+    assert at.accepted
+    assert not preflight(bundle, (x * scale * (1 + SCALE_RTOL)).tolist()).accepted
+    # the same answer from the scaled motion, and the printed verdict says it
+    assert at.max_scale == pytest.approx(1.0, abs=SCALE_RTOL)
+    assert f"the largest scale that passes is {scale:.4g} times this motion" in plan.text()
+    # the stroke is the worst corner run's (named), never below the trajectory with its gain spread
+    row = plan.row("cart_stroke")
+    assert row["predicted"] >= (1 + row["spread"]) * row["nominal"] and row["corner"]
+
+
+@pytest.mark.parametrize("coulomb", [0.0, 0.3])
+def test_the_cart_rows_are_the_plain_search(coulomb):
+    # independent truth: the worst level over every corner run, each run built sample by sample and bisected
+    # on its own, and the plain bisection that runs the row's verdict at every step; the preflight's rows skip
+    # the runs that cannot be the worst and start the search from the secant method (with a Coulomb-friction
+    # mismatch the runs are not linear in the scale)
+    from rths_runtime.loops import preflight as pf
+    from rths_runtime.loops.cartcheck import CartCheck, _stretches, scaled_row
+    from rths_runtime.loops.exceedance import expected_crossings, level_with_probability
+    from rths_runtime.rig import TripLimits
+
+    bundle = _bundle(coulomb=coulomb)
+    x = _motion(3).tolist()
+    plan = preflight(bundle, x)
+    unc = pf._uncertainty(bundle)
+    a1 = pf.simulate_reference(bundle, pf.ground_from_displacement(x, FS)[0])["a1"]
+    limit = TripLimits().cart_stroke
+    cart = CartCheck(bundle, a1, unc, limit, TripLimits().cart_voltage, pf.R2_SETTLE, CONFIDENCE)
+    assert (cart.fric_force > 0) == (coulomb > 0)
+    e_c = cart._friction(1.0)
+    runs = [cart.centre] + [[p + sc * c for p, c in zip(path, e_c)] for path in cart.paths.values() for sc in (-1, 1)]
+    levels = [level_with_probability(_stretches(r, cart.stride), cart.dt, cart.sigma, cart.sigma_dot,
+                                     cart.probability) for r in runs]
+    row = plan.row("cart_stroke")
+    assert row["predicted"] == max(levels)
+    assert row["corner"] == cart.runs[levels.index(max(levels))][0]
+    for name, at, passes in (("cart_stroke", cart.stroke_row, cart.stroke_passes),
+                             ("cart_voltage", cart.voltage_row, None)):
+        plain = scaled_row(name, plan.row(name)["unit"], at, plan.row(name)["limit"], PREFLIGHT_MARGIN,
+                           passes, cart.stroke_estimate if passes else None)
+        assert plan.row(name) == plain
+    # the count stopped early gives the same verdict
+    path = _stretches(runs[1], cart.stride)
+    for level in (0.9 * max(levels), max(levels)):
+        full = expected_crossings(path, cart.dt, level, cart.sigma, cart.sigma_dot)
+        part = expected_crossings(path, cart.dt, level, cart.sigma, cart.sigma_dot, stop=cart.probability)
+        assert (part > cart.probability) == (full > cart.probability)
+
+
+def test_no_stated_noise_still_solves_the_scale():
+    # an accelerometer noise stated as 0: no wander, the stroke is the corner runs' own peak (the still level's
+    # bisection used to run for ever on a path of zeros)
+    bundle = _bundle(noise=0.0)
+    x = _motion(3)
+    plan = preflight(bundle, x.tolist())
+    assert plan.row("cart_stroke")["wander_rms"] == 0.0 and 0 < plan.max_scale < math.inf
+    assert preflight(bundle, (x * plan.max_scale).tolist()).accepted
+    assert not preflight(bundle, (x * plan.max_scale * (1 + SCALE_RTOL)).tolist()).accepted
 
 
 def test_noise_alone_can_fill_the_stroke():

@@ -46,9 +46,11 @@ def unit_bundle(params, d_alpha=0.0, d_beta=0.0, force_loop=True):
     # the cart's accelerometer is a unit of its own (its delay differs from floor 1's by up to 0.5 ms on these
     # units, a lag of the whole applied force), and floor 1's sensitivity is the unit's: perfectly identified
     cart_delay = 2 * p.cart_accel_zeta[0] / (2 * np.pi * p.cart_accel_bandwidth[0])
+    # and so is the cart accelerometer's sensitivity: the loop tracks m_AMD times its reading (1.7 % high on unit 2)
     return build_test_bundle(2, building, 1, FS, delays={"sensor": delay}, compensators={"mass": "auto"},
                              cart=drive, rig_floor_mass=p.plate_mass, cart_mass=p.cart_mass, force_loop=force_loop,
-                             cart_sensor_delay=cart_delay if force_loop else None, sensor_gain=p.accel_gain[1])
+                             cart_sensor_delay=cart_delay if force_loop else None, sensor_gain=p.accel_gain[1],
+                             cart_sensor_gain=p.cart_accel_gain[0] if force_loop else None)
 
 
 def test_unrolled_step_with_the_force_loop_equals_the_readable_one():
@@ -178,7 +180,8 @@ def test_force_loop_on_three_units_and_four_perturbations(seed, d_alpha, d_beta,
 
 @pytest.mark.long
 @pytest.mark.xfail(strict=True, reason="not met: unit 1, beta +5 %: 15.4 % / 12.4 % on the twin against 5.9 % in the "
-                   "model; units 2 and 3 reach 20-31 % on the twin for 6-8 % in the model: the twin holds an "
-                   "error the R2 loop model lacks (docs/rths-loops.md, 'Cart force loop')")
+                   "model; the twin/model gap of units 2 and 3 was the cart accelerometer's sensitivity and delay "
+                   "and floor 1's delay (now in the bundle); what is left at 0.02 m/s^2 is the accelerometers' "
+                   "noise (docs/rths-loops.md, 'Cart force loop')")
 def test_target_ten_percent_with_the_drive_model_off_by_five_percent(tmp_path, no_refusal):
     assert max(_check_unit(UNITS[0], 0.0, 0.05, tmp_path)) <= 0.10

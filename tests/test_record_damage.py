@@ -194,7 +194,7 @@ def test_rths_frf_states_the_damage_once_and_strict_refuses(damaged, tmp_path, c
     ["evaluate", "{rec}", "--reference", "{ok}"],
     ["bundle", "--realization", "1", "--building", "{building}", "--split", "1", "--delays-from", "{rec}",
      "-o", "{out}"],
-    ["cart", "{rec}", "-o", "{out}"],
+    ["cart", "{rec}", "--mass", "0.65", "-o", "{out}"],
     ["run", "--excitation", "{rec}", "--rig", "twin:table", "-o", "{out}"],
 ])
 def test_the_other_record_readers_refuse_with_strict(damaged, tmp_path, capsys, argv):

@@ -1,7 +1,5 @@
 """RTHS loop models: reference reproduction, margins, the paper's R1 shift, feasibility."""
 
-import math
-
 import control as ct
 import numpy as np
 import pytest
@@ -168,15 +166,18 @@ def test_feasibility_against_time_simulation(mode):
     dt = 0.002
     t = np.arange(0, 40, dt)
     acc = np.sin(2 * np.pi * 1.0 * t) * np.exp(-((t - 10) / 3) ** 2)
-    d = cart_demand(loop, acc, dt, tau=0.0, washout_hz=0.1)
+    d = cart_demand(loop, acc, dt, tau=0.0, washout_hz=0.2)
     s = ct.tf("s")
-    ww = 2 * np.pi * 0.1
+    # the runtime's drift filter from its definition: D = 1 - (21 w^5 s^2 + 7 w^6 s + w^7) / (s + w)^7
+    ww = 2 * np.pi * 0.2
+    d_den = np.poly([-ww] * 7)
+    d_num = d_den - np.array([0, 0, 0, 0, 0, 21 * ww ** 5, 7 * ww ** 6, ww ** 7])
     L = loop.open_loop()
     T = ct.feedback(ct.tf(1, 1), L)  # a1 = (c1 s + k1)/P / (1 + L) ag
     a1_tf = ct.tf([loop.c1, loop.k1], np.asarray(loop.P.num[0][0], float)) * T
     # relative cart acceleration per unit a1: Q / m_AMD, minus 1 in force mode
-    rel = ct.tf(loop.Q) / 0.65 - (1 if mode == "force" else 0)
-    xc_tf = rel * a1_tf / (s ** 2 + math.sqrt(2) * ww * s + ww ** 2)
+    rel = ct.tf(loop.Q) / MASSES["cart_mass"] - (1 if mode == "force" else 0)
+    xc_tf = rel * a1_tf * ct.tf(d_num[:-2], d_den)  # x = D a_c / s^2
     y = ct.forced_response(ct.ss(ct.minreal(xc_tf, verbose=False)), t, acc).outputs
     assert d.stroke == pytest.approx(np.max(np.abs(y)), rel=2e-2)
 

@@ -24,7 +24,7 @@ import pkgutil
 import sys
 import warnings
 
-from rths_runtime.jsonio import dumps
+from rths_runtime.cli import emit  # the one --json/text printer, shared with the runtime
 
 __all__ = ["main", "build_parser", "emit", "restate_warnings", "DESIGN_STACK"]
 
@@ -60,28 +60,6 @@ def build_parser():
         module = importlib.import_module(f"{__name__}.{info.name}")
         module.register(sub)
     return parser
-
-
-def emit(args, summary: dict, text: str | None = None):
-    """Print ``summary`` as JSON when ``--json`` was given, else ``text``.
-
-    Parameters
-    ----------
-    args : argparse.Namespace
-        Parsed arguments of the subcommand; JSON is printed when it has a
-        true ``json`` attribute.
-    summary : dict
-        Machine-readable result, printed as indented strict JSON on stdout
-        (:func:`rths_runtime.jsonio.jsonable`: numpy scalars and arrays become
-        plain numbers and lists, complex numbers ``[real, imag]``, NaN and inf
-        ``null``).
-    text : str, optional
-        Human-readable result, printed otherwise (nothing when None or empty).
-    """
-    if getattr(args, "json", False):
-        print(dumps(summary, indent=2))
-    elif text:
-        print(text)
 
 
 def main(argv=None):

@@ -82,24 +82,44 @@ def _run(args):
                      + (f"; table_acc calibrated on the encoder of {args.calibrate_from}): " if args.calibrate_from
                         else "; table_acc taken as nominal, not calibrated): ")
                      + ", ".join(f"{ch} {g:.4f}" for ch, g in gains.items()))
-        document = _Calibrated(model, calibration)
+        spread = _spread(args, frfs, fit)
+        lines.append(f"reported spreads: response {100 * spread['response']:.2f} %, sensitivity "
+                     + ", ".join(f"{ch} {100 * g:.2f} %" for ch, g in spread["sensor_gain"].items())
+                     + " (rths bundle carries them to the pre-run check)")
+        document = _Calibrated(model, calibration, spread)
     summary = {"model": model.to_dict(), "report": rep, "output": args.output}
     if calibration is not None:
         summary["sensor_gains"] = calibration
+        summary["uncertainty"] = document.uncertainty
     return finish(args, summary, "\n".join(lines), document, args.output)
 
 
 class _Calibrated:
     """The building document with its ``sensor_gains`` block (what ``-o`` writes)."""
 
-    def __init__(self, model, calibration):
-        self.model, self.calibration = model, calibration
+    def __init__(self, model, calibration, uncertainty=None):
+        self.model, self.calibration, self.uncertainty = model, calibration, uncertainty
 
     def to_json(self, path):
         """Write the document to ``path`` atomically."""
         from rths_runtime.jsonio import write_json
 
-        write_json(path, dict(self.model.to_dict(), sensor_gains=self.calibration), indent=self.model.JSON_INDENT)
+        doc = dict(self.model.to_dict(), sensor_gains=self.calibration)
+        if self.uncertainty:
+            doc["uncertainty"] = self.uncertainty
+        write_json(path, doc, indent=self.model.JSON_INDENT)
+
+
+def _spread(args, frfs, fit):
+    """The fit's reported spreads (:func:`rths_design.sysid.spread.building_spread`): MODEL.json's ``uncertainty``."""
+    from rths_design.sysid.spread import building_spread
+
+    record = None
+    if args.calibrate_from:
+        from rths_design.cli._common import load_record
+
+        record = load_record(args.calibrate_from, ("table_pos", "table_acc"))
+    return building_spread(fit, frfs, record)
 
 
 def _calibration(args, frfs, fit):

@@ -2,7 +2,8 @@
 
 ``rths bundle --realization 1|2 --building MODEL.json --split K [--compensator ROLE=COMP.json ...]
 [--delays-from RECORD | --delay NAME=SECONDS ...] [--trim-from RECORD [--reference RECORD]]
-[--floor-mass KG] [--cart-mass KG] [--cart CART.json] [--sensor-gain G] [--fs HZ] -o BUNDLE.json [--json]``
+[--floor-mass KG] [--cart-mass KG] [--cart CART.json] [--[no-]force-loop] [--sensor-gain G] [--fs HZ]
+-o BUNDLE.json [--json]``
 
 MODEL.json is a shear building (``rths building``); COMP.json a filter bundle
 (``rths compensate``) whose filter named ROLE (or its only filter) serves that
@@ -16,16 +17,33 @@ against the building's loop model; with ``--reference``, on FRFs against the
 measured reference instead).  Realization 2 needs the weighed masses:
 ``--floor-mass`` (floor 1 on the rig without the cart) and ``--cart-mass``
 (the moving cart, m_AMD; or the mass its drive fit was given, from
-``--cart``: with both, they must agree to 1 %).  The loop accelerometer's
+``--cart``: with both, they must agree to 1 %).  Realization 2 closes the
+cart force loop (``m_AMD`` times the cart accelerometer ``cart1_acc`` tracks
+the commanded force) when that accelerometer was identified (CART.json's
+``accelerometers`` block) or ``--force-loop`` is given, and not with
+``--no-force-loop``: a loop on an assumed cart accelerometer applies its
+sensitivity error as a force error, so it is never the default.  When CART.json has the
+``accelerometers`` block (``rths cart`` on a record with ``cart1_acc`` and
+``floor1_acc``), its floor-1 accelerometer delay is the loop's sensor delay
+(instead of ``--delays-from``'s, the table accelerometer's; ``--delay
+sensor=S`` still wins) and its cart accelerometer's sensitivity and delay are
+the force loop's; without it those are assumed (the table's delay, gain 1)
+and ``provenance.sources`` says so.  The loop accelerometer's
 sensitivity (Realization 1: ``floor2_acc``, 2: ``floor1_acc``; the runtime
 divides its reading by it) is read from MODEL.json when ``rths building
 --sensor-gains`` wrote it there, or given with ``--sensor-gain``; without
 either it is the nominal 1, and the bundle says so.  The bundle names the source
-of every physical number (``provenance.sources``).  The schema is documented
+of every physical number (``provenance.sources``).  The pre-run check's spreads
+(``uncertainty``, with their ``sources``) are what the fits report: CART.json's
+(``rths cart``: the drive), MODEL.json's (``rths building --sensor-gains``: the
+response and the loop accelerometer's sensitivity) and the noise at rest of
+``--noise-from RECORD`` (:mod:`rths_design.sysid.spread`).  The schema is documented
 in ``docs/rths-loops.md``.
 """
 
 from __future__ import annotations
+
+import argparse
 
 from rths_design.cli import emit
 from rths_runtime.validate import integer, nonnegative, option, positive
@@ -59,7 +77,13 @@ def register(subparsers):
     p.add_argument("--cart-mass", type=float, default=None, metavar="KG",
                    help="R2: the moving cart's mass m_AMD, weighed, kg (default the mass the --cart fit was given)")
     p.add_argument("--cart", default=None, metavar="CART.json",
-                   help="R2: identified cart drive model (default the datasheet's, recorded as nominal)")
+                   help="R2: identified cart drive model (default the datasheet's, recorded as nominal); its "
+                        "accelerometers block (rths cart on a record with cart1_acc) gives floor 1's sensor delay "
+                        "and the force loop's cart accelerometer")
+    p.add_argument("--force-loop", action=argparse.BooleanOptionalAction, default=None,
+                   help="R2: close the cart force loop (m_AMD times cart1_acc tracks the commanded force), as the "
+                        "identification workflow builds it (default: on when --cart has the identified cart "
+                        "accelerometer, off otherwise; --no-force-loop: the drive's feed-forward alone)")
     p.add_argument("--sensor-gain", type=option(positive), default=None, metavar="G",
                    help="the loop accelerometer's sensitivity relative to its nominal (default: MODEL.json's "
                         "sensor_gains from rths building --sensor-gains, else 1)")
@@ -156,9 +180,14 @@ def run(args):
         cart = CartDriveModel.from_json(args.cart)
     sources = _mass_sources(args, cart)
     sources.update(_building_sources(args, building))
+    force_loop = _force_loop(args, cart)
+    accelerometers, accel_options, accel_sources = _accelerometers(args, cart, delays, force_loop)
     sources.update(_delay_sources(args, delays))
+    sources.update(accel_sources)
     sensor_gain, sources["sensor_gain"] = _sensor_gain(args)
     provenance = {"building": str(args.building), "compensators": comps, "delays_from": args.delays_from}
+    if accelerometers is not None:
+        provenance["accelerometers"] = accelerometers
     if args.trim_from:
         if args.realization != 1:
             raise InputError("--trim-from: the trim fits a Realization 1 trial run")
@@ -191,11 +220,11 @@ def run(args):
         provenance["trim"] = {"record": str(args.trim_from), "residual": residual}
         sources["delays.sensor"] = dict(sources.get("delays.sensor", {"source": "identified"}), source="identified",
                                         trim=str(args.trim_from))
-    uncertainty = _uncertainty(args, load_record)
+    uncertainty = _uncertainty(args, load_record, cart)
     doc = build_test_bundle(args.realization, building, args.split, args.fs, delays=delays, compensators=comps,
                             cart=cart, provenance=provenance, rig_floor_mass=args.floor_mass,
                             cart_mass=args.cart_mass, sources=sources, uncertainty=uncertainty,
-                            sensor_gain=sensor_gain)
+                            sensor_gain=sensor_gain, **accel_options)
     write_test_bundle(args.output, doc)
     srcs = doc["provenance"]["sources"]
     nominal = sorted(k for k, v in srcs.items() if v["source"] == "nominal")
@@ -249,6 +278,71 @@ def _mass_sources(args, cart):
     return out
 
 
+def _force_loop(args, cart):
+    """Realization 2's cart force loop: as given, else on iff CART.json identified the cart accelerometer.
+
+    None for Realization 1, which has none.
+    """
+    from rths_design.errors import InputError
+
+    if args.realization == 1:
+        if args.force_loop is not None:
+            raise InputError("--force-loop: only Realization 2 has the cart force loop")
+        return None
+    if args.force_loop is None:
+        return getattr(cart, "accelerometers", None) is not None
+    return bool(args.force_loop)
+
+
+def _accelerometers(args, cart, delays, force_loop):
+    """Floor 1's sensor delay and the cart accelerometer from CART.json's ``accelerometers`` (``rths cart``).
+
+    Returns the block as the bundle's provenance records it (None without one), the keyword arguments
+    of :func:`~rths_design.bundles.build_test_bundle` and ``provenance.sources`` entries.  ``delays``
+    is updated in place: floor 1's own delay replaces the ``--delays-from`` one (the table
+    accelerometer's) unless ``--delay sensor=S`` gave it.
+    """
+    import math
+
+    from rths_design.errors import InputError
+
+    if args.realization != 2:
+        return None, {}, {}
+    options = {"force_loop": force_loop}
+    block = getattr(cart, "accelerometers", None) if cart is not None else None
+    given = set(parse_assignments(args.delay, "--delay"))
+    if block is None:
+        if args.delays_from and "sensor" not in given:
+            return None, options, {"delays.sensor": {
+                "source": "identified", "record": str(args.delays_from), "fit": "delays_from_record",
+                "note": "the table accelerometer's delay, assumed for floor 1's: fit it with rths cart on a record "
+                        "with cart1_acc and floor1_acc"}}
+        return None, options, {}
+    where = f"--cart {args.cart}: accelerometers"
+    if not isinstance(block, dict):
+        raise InputError(f"{where}: expected the block rths cart writes, found {type(block).__name__}")
+    values = {}
+    for key, hi, what in (("gain", 2.0, "a sensitivity in (0.5, 2)"), ("delay", 0.05, "a delay in (0, 0.05] s"),
+                          ("floor_delay", 0.05, "a delay in (0, 0.05] s")):
+        v = block.get(key)
+        ok = not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
+        if not (ok and (0.5 < v < hi if key == "gain" else 0.0 < v <= hi)):
+            raise InputError(f"{where}.{key}: expected {what}, found {v!r}")
+        values[key] = float(v)
+    entry = {"source": "identified", "fit": str(args.cart), "method": "cart_accelerometer_fit",
+             "record": str(block.get("record"))}
+    sources = {}
+    if "sensor" not in given:
+        delays["sensor"] = values["floor_delay"]
+        sources["delays.sensor"] = dict(entry, channel=str(block.get("floor_channel", "floor1_acc")))
+    if force_loop:
+        options.update(cart_sensor_delay=values["delay"], cart_sensor_gain=values["gain"])
+        channel = str(block.get("cart_channel", "cart1_acc"))
+        sources.update({f"cart.force_loop.sensor_{k}": dict(entry, channel=channel) for k in ("delay", "gain")})
+    return dict(values, fit="cart_accelerometer_fit", cart=str(args.cart), record=str(block.get("record"))), \
+        options, sources
+
+
 def _sensor_gain(args):
     """The loop accelerometer's sensitivity and its source: ``--sensor-gain``, MODEL.json's, or nominal (None)."""
     from rths_design.errors import InputError
@@ -297,24 +391,41 @@ def _delay_sources(args, delays):
     return out
 
 
-def _uncertainty(args, load_record):
-    """The bundle's ``uncertainty``: the loop accelerometer's noise at rest from ``--noise-from`` (or the delays record)."""
+def _uncertainty(args, load_record, cart=None):
+    """The bundle's ``uncertainty``: what the fits report of their spreads, with the provenance of each.
+
+    The loop accelerometer's noise at rest from ``--noise-from`` (or the delays record when it reads that
+    accelerometer), the drive's spreads from CART.json's ``uncertainty`` (``rths cart``), the response's and
+    the loop accelerometer's sensitivity's from MODEL.json's ``uncertainty`` (``rths building
+    --sensor-gains``); what none reports takes the pre-run check's stated defaults (it prints which).
+    """
     from rths_design.errors import InputError
+    from rths_design.sysid._document import read_json
     from rths_design.sysid.noise import accel_noise_from_record
+    from rths_design.sysid.spread import bundle_uncertainty
 
     channel = "floor2_acc" if args.realization == 1 else "floor1_acc"
     path = args.noise_from
+    noise = None
     if path is None and args.delays_from:
         path = args.delays_from
         record = load_record(path)
         if channel not in record.channels:
-            return None
-    elif path is None:
-        return None
-    else:
+            path = None
+    elif path is not None:
         record = load_record(path)
         if channel not in record.channels:
             raise InputError(f"--noise-from {path}: lacks {channel!r} (Realization {args.realization}'s loop "
                              f"accelerometer); give a run of a configuration that reads it")
-    value, source = accel_noise_from_record(record, channel)
-    return {"accel_noise": value, "sources": {"accel_noise": dict(source, record=str(path), channel=channel)}}
+    if path is not None:
+        value, source = accel_noise_from_record(record, channel)
+        noise = (value, dict(source, record=str(path), channel=channel))
+    drive = None
+    if args.realization == 2 and cart is not None and getattr(cart, "uncertainty", None):
+        drive = dict(cart.uncertainty, fit=str(args.cart))
+    building = read_json(args.building, "shear building")[0].get("uncertainty")
+    if isinstance(building, dict):
+        building = dict(building, fit=str(args.building))
+    else:
+        building = None
+    return bundle_uncertainty(cart=drive, building=building, channel=channel, noise=noise)

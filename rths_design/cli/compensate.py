@@ -9,11 +9,18 @@ band that meets the tolerance (the automatic trade-off, up to ``--hf-ceiling``).
 is not met it writes nothing and exits 2 with the best it reached and the options that would reach it,
 unless ``--accept-tolerance`` is given (the acceptance is recorded in the bundle).  The sealed filter
 bundle records the prediction, the tolerance and whether it was met or accepted; ``rths run
---compensator`` and the runtime load it.
+--compensator`` and the runtime load it.  The margin added to the prediction is the fit's own error
+over the band (:func:`rths_design.compensation.gate.fit_band_error`).
+
+On the path the runtime can feed back (``act_cmd -> act_pos``, the servo-hydraulic actuator), a
+feed-forward that misses the tolerance is followed by the feed-forward plus feedback design
+(:mod:`rths_design.cli._feedback`), written when it meets the tolerance, the bundle recording which design
+was chosen and why; ``--feedback`` asks for it directly, ``--no-feedback`` never.
 """
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 from rths_design.cli import emit
@@ -64,13 +71,14 @@ def _run(args):
     import sys
 
     from rths_design.compensation import UNITS, design_compensator, write_compensator_bundle
+    from rths_design.compensation.gate import fit_band_error
     from rths_design.errors import InputError
     from rths_design.sysid.plant import DelayedPlant
     from rths_runtime.jsonio import jsonable
 
+    band = check_band(args.band, nyquist=0.5 * args.fs)
     if getattr(args, "feedback", False):
         return run_feedback(args)
-    band = check_band(args.band, nyquist=0.5 * args.fs)
     fit = DelayedPlant.load(args.fit, args.fit_output)
     signal_name = fit.input if args.apply_to == "command" else fit.output
     unit = args.unit or UNITS.get(signal_name)
@@ -79,22 +87,29 @@ def _run(args):
     _check_unit(unit, signal_name, UNITS)
     import numpy as np
 
-    try:
-        with np.errstate(all="ignore"):  # a degenerate design is refused by _check_design, in our words
-            design = design_compensator(
-                fit.tf, fit.delay, band, args.fs, method=args.method, max_hf_gain_db=args.max_hf_gain,
-                hf_start=args.hf_start, tolerance=tuple(args.tolerance), hf_ceiling_db=args.hf_ceiling,
-                rhp=args.rhp, target_delay=args.target_delay * 1e-3, discretization=args.discretization,
-                allow_zoh=args.allow_zoh, suggest=not args.accept_tolerance,
-                model_error=(float(fit.report.get("max_db") or 0.0), float(fit.report.get("max_deg") or 0.0)))
-            if design.D is not None:
-                _check_design(args.fit, design.D, band)
-    except InputError as exc:
-        if str(exc).startswith(str(args.fit)):
-            raise
-        raise InputError(f"{args.fit}: {exc}") from None
-    except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
-        raise InputError(f"{args.fit}: no compensator can be designed from this fit ({exc})") from None
+    from rths_design.cli._feedback import can_feed_back
+
+    def feedforward(suggest):
+        try:
+            with np.errstate(all="ignore"):  # a degenerate design is refused by _check_design, in our words
+                d = design_compensator(
+                    fit.tf, fit.delay, band, args.fs, method=args.method, max_hf_gain_db=args.max_hf_gain,
+                    hf_start=args.hf_start, tolerance=tuple(args.tolerance), hf_ceiling_db=args.hf_ceiling,
+                    rhp=args.rhp, target_delay=args.target_delay * 1e-3, discretization=args.discretization,
+                    allow_zoh=args.allow_zoh, suggest=suggest, model_error=fit_band_error(fit.report, band))
+                if d.D is not None:
+                    _check_design(args.fit, d.D, band)
+        except InputError as exc:
+            if str(exc).startswith(str(args.fit)):
+                raise
+            raise InputError(f"{args.fit}: {exc}") from None
+        except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+            raise InputError(f"{args.fit}: no compensator can be designed from this fit ({exc})") from None
+        return d
+
+    feeds_back = can_feed_back(fit, args)
+    # the suggestions (a search) wait until the feedback design, tried first, misses too
+    design = feedforward(not args.accept_tolerance and not feeds_back[0])
     design.accepted = bool(args.accept_tolerance) and not design.met
     D = design.D
     name = args.name or signal_name
@@ -118,6 +133,14 @@ def _run(args):
         summary["plot"] = str(png)
     if D is None:
         design.accepted = False
+    if not design.met:
+        ok, why_not = feeds_back
+        if ok:
+            code = _with_feedback(args, fit, design, png, lambda: feedforward(True))
+            if code is not None:
+                return code
+        elif why_not != "--no-feedback" and fit.input == "act_cmd":
+            design.notes.append(f"no feed-forward plus feedback: {why_not}")
     if not design.met and not design.accepted:
         if png is not None:
             write_outputs((png, lambda tmp: _plot(tmp, fit, design)))
@@ -160,6 +183,110 @@ def _run(args):
     lines += [f"  note: {n}" for n in design.notes]
     emit(args, summary, "\n".join(lines))
     return 0
+
+
+def _with_feedback(args, fit, ff, png, with_suggestions):
+    """The feed-forward alone misses the tolerance on a path the runtime feeds back: design the feed-forward plus
+    feedback and write it when it meets the tolerance (or is accepted and better); else refuse with what each
+    design reaches and what would reach the tolerance (``with_suggestions()``: the feed-forward design again,
+    with its suggestions).  Returns the exit code, or None to go on with the feed-forward alone (accepted)."""
+    import sys
+
+    from rths_design.cli import emit
+    from rths_design.cli._feedback import (design_feedback_for, feedback_lines, suggest_feedback_bound, summary_of,
+                                           write_feedback)
+
+    ffb, why = design_feedback_for(args, fit)
+    tg, tp = ff.tolerance
+    lo, hi = ff.band
+    if ff.predicted is None:
+        ff_text = f"feed-forward alone: no design meets a bound up to {ff.bound_db:g} dB above {ff.hf_start:g} Hz"
+    else:
+        p = ff.predicted
+        ff_text = (f"feed-forward alone: {p.gain_db:.2f} dB / {p.phase_deg:.1f} deg"
+                   + (f" plus the fit's {ff.margin[0]:.2f} dB / {ff.margin[1]:.2f} deg" if any(ff.margin) else "")
+                   + f" ({ff.used}, {ff.bound_db:.3g} dB above {ff.hf_start:g} Hz)")
+    if ffb is None:
+        fb_text = f"feed-forward plus feedback: {why}"
+    else:
+        t = ffb.info["tolerance"]
+        fb_text = (f"feed-forward plus feedback: {t['predicted']['gain_db']:.2f} dB / {t['predicted']['phase_deg']:.2f} "
+                   f"deg plus the fit's {t['model_margin']['gain_db']:.2f} dB / {t['model_margin']['phase_deg']:.2f} deg "
+                   f"({ffb.info['tradeoff']['bound_db']:.3g} dB from {hi:g} Hz up)")
+    score = (lambda g, q: max(g / tg, q / tp))
+    ff_score = math.inf if ff.predicted is None else score(ff.predicted.gain_db + ff.margin[0],
+                                                            ff.predicted.phase_deg + ff.margin[1])
+    accept = bool(getattr(args, "accept_tolerance", False))
+    if ffb is not None:
+        t = ffb.info["tolerance"]
+        fb_score = score(t["predicted"]["gain_db"] + t["model_margin"]["gain_db"],
+                         t["predicted"]["phase_deg"] + t["model_margin"]["phase_deg"])
+        if t["met"] or (accept and fb_score < ff_score):
+            t["accepted"] = not t["met"]
+            choice = {"chosen": "feedforward+feedback", "tolerance_met": t["met"],
+                      "why": f"{ff_text} misses the tolerance {tg:g} dB / {tp:g} deg over {lo:g}-{hi:g} Hz; {fb_text} "
+                             + ("meets it" if t["met"] else "is the nearer (accepted)"),
+                      "feedforward_only": ff.tolerance_record()}
+            path = write_feedback(args, fit, ffb, choice)
+            if png is not None:
+                _plot_feedback(png, fit, ff, ffb)
+            lines = [f"wrote {path}: feed-forward plus feedback, filters 'act_cmd' (feed-forward) and 'act_feedback' "
+                     f"(act_error -> act_cmd)", f"  chosen: {choice['why']}"]
+            emit(args, summary_of(ffb, choice, path), "\n".join(lines + feedback_lines(args, fit, ffb)))
+            return 0
+    if accept and ff.D is not None:
+        ff.notes.append(f"{fb_text}: the feed-forward alone is nearer the tolerance")
+        return None
+    ff = with_suggestions()
+    would = [" ".join(s["options"]) + " (feed-forward alone)" for s in ff.suggestions]
+    b = suggest_feedback_bound(args, fit) if ffb is not None else None
+    if b is not None:
+        would.insert(0, f"--max-hf-gain {b:g} (with feedback)")
+    print(f"rths compensate: error: no design meets the tolerance {tg:g} dB / {tp:g} deg over {lo:g}-{hi:g} Hz: "
+          f"{ff_text}; {fb_text}; "
+          + (f"would reach it: {' or '.join(would)}" if would else "no option set tried reaches it")
+          + (" (or --accept-tolerance)" if ff.D is not None or ffb is not None else ""), file=sys.stderr)
+    print("\n".join([f"  {s['text']}" for s in ff.suggestions] + [f"  note: {n}" for n in ff.notes]
+                    + ["  nothing written"]), file=sys.stderr)
+    if getattr(args, "json", False):
+        from rths_runtime.jsonio import jsonable
+
+        emit(args, jsonable({"design": ff.as_dict(), "feedback": None if ffb is None else summary_of(ffb, None),
+                             "bundle": None}, nonfinite=str))
+    return 2
+
+
+def _plot_feedback(png, fit, ff, ffb):
+    """The compensated paths (feed-forward alone, feed-forward plus feedback) and the latter's trade-off front."""
+    import types
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from rths_design.compensation import DesignPoint, as_plant, plot_compensated, plot_front
+
+    plant = as_plant(fit.tf, fit.delay)
+    band = ffb.band
+    f = np.linspace(band[1] * 1e-3, min(3 * band[1], 0.45 * ffb.fs), 600)
+    curves = {"uncompensated": plant.frequency_response(f)}
+    if ff.D is not None:
+        curves[f"{ff.used} alone (best)"] = ff.D.frf(f) * curves["uncompensated"]
+    curves["feed-forward + feedback (written)"] = ffb.tracking_frf(fit, f)
+    t, trade = ffb.info["tolerance"], ffb.info["tradeoff"]
+    view = types.SimpleNamespace(
+        front=[DesignPoint(**q) for q in trade["front"]], tolerance=(t["gain_db"], t["phase_deg"]),
+        bound_db=trade["bound_db"], bound_source=trade["bound_source"], used="feedforward+feedback",
+        method="feedforward+feedback", met=t["met"], hf_start=band[1], D=types.SimpleNamespace(info={"tradeoff": trade}),
+        predicted=types.SimpleNamespace(gain_db=t["predicted"]["gain_db"], phase_deg=t["predicted"]["phase_deg"]))
+    fig = plt.figure(figsize=(12.5, 5.5))
+    left, right = fig.subfigures(1, 2, width_ratios=[1.4, 1.0])
+    plot_compensated(f, curves, band, title="compensated path (predicted on the fit)", fig=left, tolerance=view.tolerance)
+    plot_front(view, fig=right)
+    fig.savefig(png, dpi=110, format="png")
+    plt.close(fig)
 
 
 #: Units a filtered signal may have: SI, as every channel of the project.

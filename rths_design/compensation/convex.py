@@ -25,6 +25,7 @@ gain bound up to Nyquist.
 from __future__ import annotations
 
 import math
+import warnings
 
 import cvxpy as cp
 import numpy as np
@@ -123,7 +124,12 @@ def _socp(M_band, target, weight, M_hf, dc_row, dc_value, bound, objective, solv
     else:
         prob = cp.Problem(cp.Minimize(cp.sum_squares(e_re) + cp.sum_squares(e_im)), cons)
     try:
-        prob.solve(solver=solver or cp.CLARABEL)
+        # cvxpy's "Solution may be inaccurate" advises a solver switch the user cannot make.  An inaccurate
+        # optimum is harmless here: the caller checks the bound on the dense grid, and every figure reported
+        # (band error, gain) is computed from the compensator itself, not from the solver's objective.
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message="Solution may be inaccurate")
+            prob.solve(solver=solver or cp.CLARABEL)
     except cp.SolverError as exc:
         return None, f"solver error ({exc})"
     if prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or x.value is None:

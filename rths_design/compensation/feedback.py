@@ -51,7 +51,19 @@ from scipy import signal
 from rths_design.errors import InputError
 
 __all__ = ["FeedForwardFeedback", "design_feedforward", "design_feedback", "loop_margins", "design_ffb",
-           "laguerre_basis", "laguerre_sos"]
+           "laguerre_basis", "laguerre_sos", "closed_loop_model_margin", "FFB_HF_CEILING_DB", "N_TERMS"]
+
+#: Laguerre functions of the feed-forward besides its constant (10 sections).  On the servo-hydraulic plant
+#: (0-20 Hz, feedback crossover 12 Hz) 20 functions reach 0.29 dB / 1.9 deg at a 28 dB bound where 10 reach
+#: 0.44 dB / 3.4 deg, the bound holding from the band's edge up (so no gain hides in the transition region).
+N_TERMS = 20
+#: Highest bound on the feed-forward's gain above the band (dB) the automatic trade-off of the feed-forward
+#: plus feedback design may choose.  The desired displacement of an RTHS loop is computed, not measured: its
+#: noise is the numerical substructure's response to the force sensor's, which falls with frequency.  On the
+#: benchmark loop (El Centro, case 1) every criterion improves up to a 38 dB bound and the loop diverges at 40.
+FFB_HF_CEILING_DB = 30.0
+_STEP_DB = 2.0
+_BISECT = 5
 
 
 def _warped(f, fs):
@@ -122,7 +134,7 @@ def laguerre_sos(coef, pole, fs):
     return signal.zpk2sos(zd, pd, kd)
 
 
-def design_feedforward(plant, fs, band, *, max_hf_gain_db=30.0, hf_start=None, pole_hz=40.0, n_terms=10,
+def design_feedforward(plant, fs, band, *, max_hf_gain_db=30.0, hf_start=None, pole_hz=40.0, n_terms=N_TERMS,
                        n_grid=200, feedback=None):
     """The feed-forward ``F``: minimax ``|(1 - P F) / (1 + P K)|`` over the band, ``|F|`` bounded above ``hf_start``.
 
@@ -164,7 +176,8 @@ def design_feedforward(plant, fs, band, *, max_hf_gain_db=30.0, hf_start=None, p
         raise InputError(f"band {band!r} and hf_start {hf_start!r} Hz must satisfy 0 <= lo < hi < hf_start < fs/2")
     pole = 2.0 * math.pi * pole_hz
     fb = np.linspace(lo, hi, n_grid)
-    fh = np.geomspace(hf_start, 0.999 * fs / 2, 300)
+    # the bound holds from the band's edge up: the transition region below hf_start included
+    fh = np.concatenate([np.linspace(hi, hf_start, 60, endpoint=False), np.geomspace(hf_start, 0.999 * fs / 2, 300)])
     p = plant.frequency_response(fb)
     s = np.ones_like(p)
     if feedback is not None:
@@ -341,7 +354,7 @@ class FeedForwardFeedback:
         Parameters
         ----------
         provenance : dict, optional
-            Top-level provenance (fit file, record, ...).
+            Top-level provenance (fit file, record, the choice of design, ...).
 
         Returns
         -------
@@ -351,20 +364,66 @@ class FeedForwardFeedback:
         from rths_runtime.jsonio import jsonable
 
         def entry(sos, src, part):
+            design = dict(self.info[part], tolerance=self.info.get("tolerance"), method="feedforward+feedback")
             return {"sos": [[float(v) for v in row] for row in sos], "input": {"name": src, "unit": "m"},
                     "output": {"name": "act_cmd", "unit": "m"},
-                    "provenance": jsonable({"design": self.info[part]}, nonfinite=str)}
+                    "provenance": jsonable({"design": design}, nonfinite=str)}
 
         prov = {"method": "feedforward+feedback", "band_hz": list(self.band), "margins": self.info["margins"],
-                "predicted": self.info["predicted"]}
+                "predicted": self.info["predicted"], "tolerance": self.info.get("tolerance"),
+                "tradeoff": self.info.get("tradeoff")}
         prov.update(provenance or {})
         return compensator_bundle({"act_cmd": entry(self.feedforward, "act_cmd", "feedforward"),
                                    "act_feedback": entry(self.feedback, "act_error", "feedback")},
                                   self.fs, prov)
 
 
-def design_ffb(plant, fs, band, *, tolerance=(0.5, 3.0), max_hf_gain_db=30.0, hf_start=None, **feedback_options):
-    """Design ``F`` and ``K`` on the identified ``plant`` and predict the closed loop's band error.
+def closed_loop_model_margin(fit_errors, sensitivity, band):
+    """How far the fit's own error can move the predicted closed loop: ``max |S| |P / P_fit - 1|`` over the band.
+
+    The closed loop ``T = P (F + K) / (1 + P K)`` moves, to first order, by
+    ``dT / T = S dP / P`` (``S = 1 / (1 + P K)``): the fit's relative error at
+    each frequency, weighted by the loop's sensitivity there.
+
+    Parameters
+    ----------
+    fit_errors : dict or None
+        The fit report's ``errors`` (``freq_hz``, ``gain_db``, ``phase_deg``: model over data).
+    sensitivity : callable
+        ``f_hz -> S`` of the designed loop on the fit.
+    band : (float, float)
+        Band, Hz.
+
+    Returns
+    -------
+    (float, float, str) or None
+        Gain (dB) and phase (deg) margins and what they were taken over; None without ``fit_errors`` points
+        in the band.
+    """
+    if not isinstance(fit_errors, dict):
+        return None
+    f = np.asarray(fit_errors.get("freq_hz", []), float)
+    inside = (f >= band[0]) & (f <= band[1])
+    if inside.sum() < 2:
+        return None
+    ratio = 10.0 ** (np.asarray(fit_errors["gain_db"], float)[inside] / 20.0) \
+        * np.exp(1j * np.radians(np.asarray(fit_errors["phase_deg"], float)[inside]))
+    d = float(np.max(np.abs(sensitivity(f[inside])) * np.abs(1.0 / ratio - 1.0)))
+    return (float(20 * np.log10(1.0 + d)), float(np.degrees(np.arcsin(min(1.0, d)))),
+            f"the fit's error at {int(inside.sum())} points of the band, times |S|")
+
+
+def design_ffb(plant, fs, band, *, tolerance=(0.5, 3.0), max_hf_gain_db=None, hf_ceiling_db=FFB_HF_CEILING_DB,
+               hf_start=None, n_terms=N_TERMS, **feedback_options):
+    """Design ``K`` then ``F`` on the identified ``plant``, with the automatic trade-off, and gate the prediction.
+
+    Without ``max_hf_gain_db`` the feed-forward's bound is the least in
+    ``[0, hf_ceiling_db]`` (a 2 dB grid, then bisection) whose predicted
+    closed-loop band error plus the fit's margin
+    (:func:`closed_loop_model_margin`; the fit report's largest errors when it
+    has no per-frequency errors) meets the tolerance; when none does, the best
+    reached.  The prediction is :func:`rths_design.compensation.verify.residuals`
+    of ``y / r`` over the band, as the feed-forward-only design's.
 
     Parameters
     ----------
@@ -376,24 +435,96 @@ def design_ffb(plant, fs, band, *, tolerance=(0.5, 3.0), max_hf_gain_db=30.0, hf
         Band, Hz.
     tolerance : (float, float)
         dB and degrees the predicted closed-loop error must meet over the band.
-    max_hf_gain_db, hf_start : float
-        The feed-forward's bound (:func:`design_feedforward`).
+    max_hf_gain_db : float, optional
+        The user's bound on ``|F|`` from the band's edge up, dB (None: the automatic trade-off).
+    hf_ceiling_db : float
+        Highest bound the automatic trade-off may choose, dB.
+    hf_start : float, optional
+        :func:`design_feedforward`'s ``hf_start``.
+    n_terms : int
+        Laguerre functions of ``F``.
     **feedback_options
         Passed to :func:`design_feedback`.
 
     Returns
     -------
     FeedForwardFeedback
+        ``info["tolerance"]`` is the record the bundle keeps (as the feed-forward-only design's), ``info["front"]``
+        the bounds tried.
+
+    Raises
+    ------
+    InputError
+        No feedback meets the margins, or the loop's phase crossover (where its gain margin is) lies beyond
+        the fit's band.
     """
+    from rths_design.compensation.verify import band_grid, residuals
+
     fb, fb_info = design_feedback(plant, fs, **feedback_options)
-    ff, ff_info = design_feedforward(plant, fs, band, max_hf_gain_db=max_hf_gain_db, hf_start=hf_start, feedback=fb)
-    out = FeedForwardFeedback(float(fs), (float(band[0]), float(band[1])), ff, fb)
-    f = np.linspace(max(band[0], 1e-3), band[1], 400)
-    h = out.tracking_frf(plant, f)
-    gain, phase = float(np.abs(20 * np.log10(np.abs(h))).max()), float(np.abs(np.angle(h, deg=True)).max())
-    margins = {k: fb_info[k] for k in ("gain_margin_db", "phase_margin_deg", "crossover_hz", "delay_margin_ms",
-                                       "loop_delay_ms", "headroom_ms")}
+    top, wpc = float(plant.band[1]), fb_info.get("phase_crossover_hz", math.nan)
+    if math.isfinite(wpc) and wpc > top:
+        raise InputError(f"feedback: the loop's phase crossover {wpc:.1f} Hz, where its gain margin is, lies beyond "
+                         f"the fit's band (up to {top:g} Hz): refit up to at least {math.ceil(1.25 * wpc)} Hz")
+    lo, hi = float(band[0]), float(band[1])
+    tol = (float(tolerance[0]), float(tolerance[1]))
+    f = band_grid((lo, hi), 400)
+    p = plant.frequency_response(f)
+
+    def sens(fr):
+        _, k = signal.sosfreqz(fb, worN=np.asarray(fr, float), fs=fs)
+        return 1.0 / (1.0 + plant.frequency_response(fr) * k)
+
+    m = closed_loop_model_margin(plant.report.get("errors"), sens, (lo, hi))
+    if m is None:
+        m = (max(0.0, float(plant.report.get("max_db") or 0.0)), max(0.0, float(plant.report.get("max_deg") or 0.0)),
+             "the fit's largest error over its band")
+    _, k = signal.sosfreqz(fb, worN=f, fs=fs)
+    cache = {}
+
+    def at(bound):
+        key = round(float(bound), 6)
+        if key not in cache:
+            ff, ff_info = design_feedforward(plant, fs, (lo, hi), max_hf_gain_db=bound, hf_start=hf_start,
+                                             feedback=fb, n_terms=n_terms)
+            _, hf = signal.sosfreqz(ff, worN=f, fs=fs)
+            res = residuals(f, p * (hf + k) / (1.0 + p * k), (lo, hi))
+            meets = res.gain_db + m[0] <= tol[0] and res.phase_deg + m[1] <= tol[1]
+            cache[key] = (ff, ff_info, res, meets)
+        return cache[key]
+
+    if max_hf_gain_db is not None:
+        bound, source = float(max_hf_gain_db), "user"
+    else:
+        source, bound, prev = "automatic", None, None
+        for b in list(np.arange(0.0, hf_ceiling_db, _STEP_DB)) + [float(hf_ceiling_db)]:
+            if at(b)[3]:
+                bound = float(b)
+                if prev is not None:
+                    a = prev
+                    for _ in range(_BISECT):
+                        mid = 0.5 * (a + bound)
+                        a, bound = (a, mid) if at(mid)[3] else (mid, bound)
+                break
+            prev = b
+        if bound is None:  # the best reached up to the ceiling
+            bound = min(cache, key=lambda b: (max(cache[b][2].gain_db / tol[0], cache[b][2].phase_deg / tol[1]), b))
+    ff, ff_info, res, met = at(bound)
+    out = FeedForwardFeedback(float(fs), (lo, hi), ff, fb)
+    margins = {key: fb_info[key] for key in ("gain_margin_db", "phase_margin_deg", "crossover_hz", "delay_margin_ms",
+                                             "loop_delay_ms", "headroom_ms")}
+    margins["phase_crossover_hz"] = wpc
+    predicted = {"gain_db": res.gain_db, "phase_deg": res.phase_deg, "delay_ms": res.delay_ms,
+                 "worst_error": res.worst_error}
+    front = [{"bound_db": b, "hf_gain_db": v[1]["hf_gain_db"], "gain_db": v[2].gain_db, "phase_deg": v[2].phase_deg,
+              "delay_ms": v[2].delay_ms, "meets": bool(v[3]), "method": "feedforward+feedback"}
+             for b, v in sorted(cache.items())]
+    record = {"gain_db": tol[0], "phase_deg": tol[1], "band_hz": [lo, hi], "predicted": predicted,
+              "on": "closed loop (feed-forward plus feedback) on the fitted plant",
+              "model_margin": {"gain_db": m[0], "phase_deg": m[1], "over": m[2]},
+              "met": bool(met), "accepted": False}
     out.info = {"feedforward": ff_info, "feedback": fb_info, "margins": margins,
-                "predicted": {"gain_db": gain, "phase_deg": phase, "tolerance": list(tolerance),
-                              "tolerance_met": bool(gain <= tolerance[0] and phase <= tolerance[1])}}
+                "predicted": dict(predicted, tolerance=list(tol), tolerance_met=bool(met)),
+                "tolerance": record,
+                "tradeoff": {"bound_source": source, "bound_db": bound, "ceiling_db": float(hf_ceiling_db)
+                             if source == "automatic" else bound, "front": front}}
     return out

@@ -39,7 +39,8 @@ from rths_design.compensation.tracking import blwn_command, simulate_series, tra
 from rths_design.compensation.verify import band_grid, residuals
 from rths_design.errors import InputError
 
-__all__ = ["DEFAULT_TOLERANCE", "DEFAULT_HF_CEILING_DB", "DesignPoint", "CompensatorDesign", "design_compensator"]
+__all__ = ["DEFAULT_TOLERANCE", "DEFAULT_HF_CEILING_DB", "DesignPoint", "CompensatorDesign", "design_compensator",
+           "fit_band_error"]
 
 #: Tolerance on the predicted band error: (gain, dB; phase, degrees).
 DEFAULT_TOLERANCE = (0.5, 3.0)
@@ -188,6 +189,36 @@ class CompensatorDesign:
         detail += [f"  note: {n}" for n in self.notes]
         detail.append("  nothing written")
         return head, detail
+
+
+def fit_band_error(report, band):
+    """The fit's own largest error (dB, deg) over ``band``: the margin a prediction on the fit carries.
+
+    Parameters
+    ----------
+    report : dict
+        A fit report (``rths fit``): its ``errors`` (``freq_hz``, ``gain_db``, ``phase_deg``, model over data
+        at each fitted frequency) when it has them, else its ``max_db`` and ``max_deg`` over the fit's band.
+    band : (float, float)
+        The compensation band, Hz.
+
+    Returns
+    -------
+    (float, float)
+        The largest errors at the fitted frequencies inside ``band``; the fit's whole-band largest when it
+        records no per-frequency errors or fewer than 2 fall inside ``band`` or ``band`` reaches beyond the
+        fitted frequencies (an extrapolated fit).
+    """
+    whole = (max(0.0, float(report.get("max_db") or 0.0)), max(0.0, float(report.get("max_deg") or 0.0)))
+    errors = report.get("errors")
+    if not isinstance(errors, dict):
+        return whole
+    f = np.asarray(errors.get("freq_hz", []), float)
+    inside = (f >= band[0]) & (f <= band[1])
+    if inside.sum() < 2 or f.size == 0 or band[1] > f.max() * (1 + 1e-9):
+        return whole
+    return (float(np.max(np.abs(np.asarray(errors["gain_db"], float)[inside]))),
+            float(np.max(np.abs(np.asarray(errors["phase_deg"], float)[inside]))))
 
 
 def _meets(res, tol, margin=(0.0, 0.0)):
@@ -394,7 +425,7 @@ def design_compensator(G, tau, band, fs, *, method="inverse", max_hf_gain_db=Non
     command : array_like, optional
         Command for the loop judgment (default :func:`blwn_command` over the band, 30 s, seed 0).
     model_error : (float, float)
-        The fit's own largest error against its FRF (dB, deg; the fit report's ``max_db``, ``max_deg``):
+        The fit's own largest error against its FRF over the band (dB, deg; :func:`fit_band_error`):
         the tolerance counts as met when the prediction plus this margin is within it.
     robust_loop : bool
         Keep the convex design only if it beats the inverse in the loop by more than ``model_error`` allows

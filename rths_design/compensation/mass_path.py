@@ -18,6 +18,7 @@ sections.
 from __future__ import annotations
 
 import math
+from fractions import Fraction
 
 import numpy as np
 from scipy import signal
@@ -241,6 +242,25 @@ def drift_polynomials(washout_hz, order=DRIFT_ORDER, zeros=DRIFT_ZEROS):
     return [float(v) for v in num], [float(v) for v in den]
 
 
+def _taylor_at(poly, x0):
+    """Coefficients ``t_m`` (ascending ``m``) of ``poly(s) = sum t_m (s - x0)^m``, exact (:class:`fractions.Fraction`).
+
+    ``poly`` is in descending powers of ``s`` (floats, taken exactly); repeated
+    synthetic division by ``s - x0``.
+    """
+    c = [Fraction(v) for v in poly]
+    x0 = Fraction(x0)
+    out = []
+    while c:
+        q, r = [], Fraction(0)
+        for v in c:
+            r = r * x0 + v
+            q.append(r)
+        out.append(q.pop())
+        c = q
+    return out
+
+
 def drift_filter(washout_hz, fs, order=DRIFT_ORDER, zeros=DRIFT_ZEROS):
     """The cart's drift filter as a discrete state-space block (relative acceleration in).
 
@@ -253,7 +273,8 @@ def drift_filter(washout_hz, fs, order=DRIFT_ORDER, zeros=DRIFT_ZEROS):
     most ``5.5 / w^2`` times it, which decays, and the low-frequency noise is not integrated
     into a wander (docs/rths-loops.md measures the choice).
     Outputs: ``x = D / s^2`` (m per m/s^2), ``v = D / s``, ``a = D``;
-    discretized exactly for a held input (zero-order hold).
+    discretized exactly for a held input (zero-order hold), read at the
+    held interval's middle.
 
     Parameters
     ----------
@@ -268,42 +289,61 @@ def drift_filter(washout_hz, fs, order=DRIFT_ORDER, zeros=DRIFT_ZEROS):
     -------
     dict
         ``{"A", "B", "outputs": {"x", "v", "a"}, "num", "den"}`` for the
-        bundle's ``cart.drift`` (``num``, ``den``: the continuous ``D(s)``).
+        bundle's ``cart.drift`` (``num``, ``den``: the continuous ``D(s)``;
+        ``form`` and ``states`` describe them in words).
+
+    Notes
+    -----
+    The states are a cascade of ``N`` equal discrete first-order lags of
+    unit DC gain, ``z_1 <- p z_1 + c u``, ``z_i <- p z_i + c z_(i-1)`` (``p =
+    exp(-w / fs)``, ``c = 1 - p``): ``A`` is bidiagonal, so a sample costs
+    ``2 N`` products plus the output rows, and every state is of the
+    input's size (the controllable canonical form used before had a dense
+    ``A`` with coefficients from 1e-25 to 1 at 1 kHz).  Built from the continuous cascade ``x_i =
+    (w / (s + w))^i u`` (output rows exact from :func:`_taylor_at`,
+    discretized with the held input), then taken to the discrete cascade by
+    the similarity that maps ``(A_d - p I)^j B_d`` to ``(c N)^j c e_1`` (both
+    ``A`` minus ``p I`` are nilpotent).
     """
     if not 0 < washout_hz < fs / 2:
         raise InputError(f"washout_hz must be in (0, fs/2), got {washout_hz!r}")
     num, den = drift_polynomials(washout_hz, order, zeros)
     n = order
-    # controllable canonical form of y = a / den (z = y, y', ...); x = (num / s^2) y, v = s x, a = s^2 x
-    A = np.zeros((n, n))
-    A[:n - 1, 1:] = np.eye(n - 1)
-    A[n - 1, :] = -np.asarray(den[1:][::-1]) / den[0]
+    w = 2 * math.pi * washout_hz
+    # the continuous cascade x_1' = w (u - x_1), x_i' = w (x_(i-1) - x_i): x_i = g_i u, g_i = (w / (s + w))^i
+    A = w * (np.eye(n, k=-1) - np.eye(n))
     B = np.zeros((n, 1))
-    B[n - 1, 0] = 1.0 / den[0]
-    asc = num[::-1]  # ascending powers; the two lowest are 0 (zeros >= 2)
-
-    def row(shift):
-        """Output ``s^shift * (num / s^2) y`` as ``C z + D u``."""
-        c = np.zeros(n)
-        d = 0.0
-        for j, coef in enumerate(asc[2:]):
-            p = j + shift
-            if p < n:
-                c[p] += coef
-            else:  # p == n: y^(n) = A[n-1] z + B u
-                c += coef * A[n - 1, :]
-                d += coef * B[n - 1, 0]
-        return c, d
-
+    B[0, 0] = w
     Ad, Bd = discretize_model(A, B, fs, "zoh")
+    # Krylov basis of the discretized cascade on its nilpotent part (exactly lower triangular)
+    nil = np.tril(Ad, -1)
+    krylov = np.empty((n, n))
+    col = Bd[:, 0].copy()
+    for j in range(n):
+        krylov[:, j] = col
+        col = nil @ col
+    h = w / fs
+    p, c = math.exp(-h), -math.expm1(-h)
+    scale = c ** np.arange(1, n + 1)  # (c N)^j c e_1 = c^(j+1) e_(j+1)
+    # strictly proper part P / (s + w)^N of each output, and its feed-through: x = num / s^2, v = num / s, a = D
+    parts = {"x": (num[:-2], 0.0), "v": (num[:-1], 0.0), "a": ([n_ - d_ for n_, d_ in zip(num, den)], 1.0)}
     dt = 1.0 / fs
     out = {}
-    for name, shift in (("x", 0), ("v", 1), ("a", 2)):
-        c, d = row(shift)
-        cp, dp = prediction_row(A, B, c, [d], -0.5 * dt)  # held input: evaluate at the interval's middle
-        out[name] = {"C": [float(v) for v in cp], "D": [float(v) for v in dp], "horizon": -0.5 * dt}
-    return {"A": Ad.tolist(), "B": Bd.tolist(), "outputs": out, "washout_hz": float(washout_hz),
-            "num": num, "den": den, "form": f"1 - L(s) / (s + w)^{order}, {zeros} zeros at 0"}
+    for name, (poly, feed) in parts.items():
+        # P = sum t_m (s + w)^m = sum_i t_(N-i) w^-i (s + w)^N g_i
+        beta = np.zeros(n)
+        for m, tm in enumerate(_taylor_at(poly, -Fraction(w))):
+            if tm:
+                beta[n - m - 1] = float(tm / Fraction(w) ** (n - m))
+        cp, dp = prediction_row(A, B, beta, [feed], -0.5 * dt)  # held input: evaluate at the interval's middle
+        out[name] = {"C": [float(v) for v in (cp @ krylov) / scale], "D": [float(v) for v in dp],
+                     "horizon": -0.5 * dt}
+    Ach = p * np.eye(n) + c * np.eye(n, k=-1)
+    Bch = np.zeros((n, 1))
+    Bch[0, 0] = c
+    return {"A": Ach.tolist(), "B": Bch.tolist(), "outputs": out, "washout_hz": float(washout_hz),
+            "num": num, "den": den, "form": f"1 - L(s) / (s + w)^{order}, {zeros} zeros at 0",
+            "states": f"{order} equal first-order lags in cascade"}
 
 
 def path_hf_gain(sos, fs, f_lo, sensor=None):

@@ -15,6 +15,7 @@ import control as ct
 import numpy as np
 
 from rths_design.errors import InputError
+from rths_design.sysid._checks import check_band as _check_band
 from rths_design.sysid.plant import DelayedPlant, real_poly_roots, zpk_eval, zpk_of_tf
 
 __all__ = ["as_plant", "check_band", "tf_of_zpk", "cascade_realization", "ss_zpk"]
@@ -90,6 +91,9 @@ def as_plant(G, tau, name="G"):
 def check_band(band, fs=None):
     """Check a compensation band ``(lo, hi)`` in Hz: ``0 <= lo < hi < fs/2``; return floats.
 
+    The design side's one band check (:func:`rths_design.sysid._checks.check_band`)
+    with ``hi`` below the Nyquist frequency.
+
     Parameters
     ----------
     band : (float, float)
@@ -108,19 +112,7 @@ def check_band(band, fs=None):
     InputError
         When the band or ``fs`` breaks one of the conditions above.
     """
-    try:
-        lo, hi = (float(b) for b in band)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"band must be two frequencies (lo, hi) in Hz, got {band!r}") from exc
-    if not (np.isfinite(lo) and np.isfinite(hi)) or lo < 0.0 or hi <= lo:
-        raise InputError(f"band must satisfy 0 <= lo < hi (Hz), got {lo:g}-{hi:g} Hz")
-    if fs is not None:
-        fs = float(fs)
-        if not np.isfinite(fs) or fs <= 0.0:
-            raise InputError(f"fs must be a sample rate > 0 Hz, got {fs!r}")
-        if hi >= 0.5 * fs:
-            raise InputError(f"band {lo:g}-{hi:g} Hz reaches past the Nyquist frequency {0.5 * fs:g} Hz (fs = {fs:g} Hz)")
-    return lo, hi
+    return _check_band(band, fs, below_nyquist=True)
 
 
 def cascade_realization(poles):

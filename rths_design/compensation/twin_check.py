@@ -151,15 +151,18 @@ def _identify_drive(seed, variation, sensor_delay=None, duration=30.0):
 
     The written voltage, the cart's encoder and the floor accelerometer
     (delayed by ``sensor_delay``, s) give ``alpha``, ``beta`` and ``F_c``;
-    the mass is the cart's with two weights, the latency the card's 1.5
-    samples.
+    the mass is the unit's cart as a lab's scale reads it, the latency the
+    card's 1.5 samples.
     """
     from rths_design.sysid.cart import FLOOR_ACCEL_DELAY, cart_drive_test_signal, identify_drive
+    from rths_runtime.twin.card import TwinCard
 
     delay = FLOOR_ACCEL_DELAY if sensor_delay is None else float(sensor_delay)
     cmd = cart_drive_test_signal(duration=duration, seed=seed).displacement
     run = record_run("bottom", np.zeros(cmd.size), cmd, seed=seed, variation=variation)
-    return identify_drive(run["cart_volts"], run["cart1_pos"], FS, run["floor1_acc"], sensor_delay=delay)
+    # the unit's cart as a lab's scale reads it (grams; rths_design.workflows.twin_truth.weigh)
+    mass = round(TwinCard(config="bottom", fs=FS, seed=seed, variation=variation).params.cart_mass, 3)
+    return identify_drive(run["cart_volts"], run["cart1_pos"], FS, run["floor1_acc"], mass=mass, sensor_delay=delay)
 
 
 def _pair(channel, run, table_cmd, cart_cmd):

@@ -62,6 +62,9 @@ class CartPlant:
         The floor-1 accelerometer's sensitivity relative to its nominal one
         (the runtime divides its reading by the bundle's
         ``parameters.sensor_gain``).
+    cart_sensor_gain : float
+        The cart accelerometer's sensitivity relative to its nominal one (the
+        bundle's force loop divides by ``cart.force_loop.sensor_gain``).
     """
 
     floor_mass: float
@@ -76,6 +79,7 @@ class CartPlant:
     cart_sensor_hz: float | None = None
     cart_sensor_zeta: float | None = None
     sensor_gain: float = 1.0
+    cart_sensor_gain: float = 1.0
 
 
 def _bundle_document(bundle):
@@ -289,9 +293,9 @@ def _force_loop_blocks(loop, plant, m_amd, alpha_hat, kp, kd, dt, named):
     zeta = plant.sensor_zeta if plant.cart_sensor_zeta is None else plant.cart_sensor_zeta
     if math.isfinite(hz):
         w = 2 * math.pi * hz
-        sensor = ct.tf([w * w], [1.0, 2 * zeta * w, w * w])
+        sensor = ct.tf([w * w * plant.cart_sensor_gain], [1.0, 2 * zeta * w, w * w])
     else:
-        sensor = ct.ss([], [], [], [[1.0]])
+        sensor = ct.ss([], [], [], [[float(plant.cart_sensor_gain)]])
     a = alpha_hat
     return [
         named(ct.ss([], [], [], [[m_amd, m_amd, a * kp, -a * kp, a * kd, -a * kd]]), "fcmd",

@@ -4,9 +4,10 @@ The linear loop model (:func:`rths_design.stability.realization2`) predicts
 the cart's relative acceleration ``a_c = Q(s) e^{-s tau} a1 / m_AMD`` (position
 mode) or ``Q e^{-s tau} a1 / m_AMD - a1`` (force mode: ``Q`` carries the whole
 drive force), with ``a1`` the floor-1 response to the table acceleration.  The doubly integrated
-position command passes a second-order Butterworth washout (high-pass at
-``washout_hz``) that keeps it centred: ``x_c = a_c / (s^2 + sqrt(2) w_w s +
-w_w^2)``.  The motor voltage of the AMD-2 drive (rig constants of
+position command passes the runtime's drift filter (the one of
+:func:`rths_design.compensation.mass_path.drift_filter`: ``D(s) = 1 - L(s) /
+(s + w)^7``, ``w = 2 pi washout_hz``, three zeros at ``s = 0``) that keeps it
+centred: ``x_c = D(s) a_c / s^2``.  The motor voltage of the AMD-2 drive (rig constants of
 :mod:`rths_runtime.rig`) is ``V = Rm r F / (Ng Kt) + Km Ng v / r`` with
 ``F = m_AMD (a1 + x_c'') + b v`` (viscous friction ``b``); Coulomb friction,
 compensated by feed-forward on the rig, is not included.  Responses are the
@@ -22,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rths_design.compensation.mass_path import DEFAULT_WASHOUT_HZ, drift_filter
 from rths_design.errors import InputError
 from rths_design.stability._lti import check_finite
 from rths_design.stability.loops import RTHSLoop
@@ -60,7 +62,7 @@ class CartDemand:
 
 
 def cart_demand(loop: RTHSLoop, acc, dt: float, *, scale: float = 1.0,
-                washout_hz: float = 0.1, tau=None, cart_mass: float | None = None,
+                washout_hz: float = DEFAULT_WASHOUT_HZ, tau=None, cart_mass: float | None = None,
                 viscous: float = rig.CART_VISCOUS) -> CartDemand:
     """Predicted cart demand of a Realization 2 test for a ground motion.
 
@@ -75,11 +77,13 @@ def cart_demand(loop: RTHSLoop, acc, dt: float, *, scale: float = 1.0,
     scale : float
         Scale applied to ``acc`` (-), > 0.
     washout_hz : float
-        Washout corner of the cart position command (Hz), > 0.
+        Corner of the drift filter (Hz), > 0: the bundle's ``cart.washout_hz``
+        (default the runtime's, 0.2 Hz).
     tau : float, optional
         Loop delay (s); default the loop's named delays.
     cart_mass : float, optional
-        ``m_AMD`` (kg); default the twin's cart with two weights.
+        ``m_AMD`` (kg), weighed; default the cart mass the loop was built with
+        (:func:`rths_design.stability.realization2`'s ``cart_mass``).
     viscous : float
         Cart viscous friction (N s/m).
 
@@ -96,7 +100,12 @@ def cart_demand(loop: RTHSLoop, acc, dt: float, *, scale: float = 1.0,
     for name, v in (("dt", dt), ("scale", scale), ("washout_hz", washout_hz)):
         if not float(v) > 0:
             raise InputError(f"{name}: must be > 0, got {v}")
-    m_amd = rig.CART_MASS + 2 * rig.CART_WEIGHT_MASS if cart_mass is None else float(cart_mass)
+    m_amd = getattr(loop, "cart_mass", None) if cart_mass is None else cart_mass
+    if m_amd is None:
+        raise InputError("cart_mass: give the weighed cart mass m_AMD, kg (the loop does not carry one)")
+    m_amd = float(check_finite("cart_mass", m_amd))
+    if not m_amd > 0:
+        raise InputError(f"cart_mass: must be > 0 kg, got {m_amd}")
     nfft = 1 << int(math.ceil(math.log2(2 * a.size)))
     A = np.fft.rfft(a * scale, nfft)
     f = np.fft.rfftfreq(nfft, dt)
@@ -107,8 +116,10 @@ def cart_demand(loop: RTHSLoop, acc, dt: float, *, scale: float = 1.0,
     # m_AMD a_c = Q e^{-s tau} a1 in position mode; in force mode Q carries the
     # whole drive force, m_AMD (a1 + a_c)
     ac = Q * np.exp(-s * tau) * a1 / m_amd - (a1 if loop.cart_mode == "force" else 0.0)
-    ww = 2 * np.pi * washout_hz
-    xc = ac / (s ** 2 + math.sqrt(2.0) * ww * s + ww ** 2)
+    drift = drift_filter(washout_hz, 1.0 / dt)
+    num, den = drift["num"], drift["den"]
+    # x = D / s^2: D's numerator has (at least) two zeros at s = 0, so its last two coefficients are 0
+    xc = ac * np.polyval(num[:-2], s) / np.polyval(den, s)
     vc = s * xc
     force = m_amd * (a1 + s ** 2 * xc) + viscous * vc
     r, ng = rig.CART_PINION_RADIUS, rig.CART_GEARBOX

@@ -32,7 +32,6 @@ actuator is the table in Realization 1 and the cart in Realization 2.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -43,6 +42,7 @@ from rths_design.errors import InputError
 from rths_design.stability.loops import RTHSLoop, realization1, realization2
 from rths_design.stability.parts import DELAY_NAMES
 from rths_design.stability.structure import Stories
+from rths_design.sysid._document import read_json
 
 __all__ = ["LOOP_SCHEMA", "LoopSpec", "load_loop"]
 
@@ -83,19 +83,6 @@ class LoopSpec:
     tau_max: float | None = None
     source: str = ""
     build: dict = field(default_factory=dict)
-
-
-def _read_json(path: Path):
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read ({exc.strerror})") from exc
-    except UnicodeDecodeError:
-        raise InputError(f"{path}: not valid JSON (binary or not UTF-8 text)") from None
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise InputError(f"{path}: not valid JSON ({exc.msg}, line {exc.lineno})") from exc
 
 
 def _number(source, where, value, lo=None, lo_open=False):
@@ -196,7 +183,7 @@ def load_loop(path) -> LoopSpec:
     """
     path = Path(path)
     source = str(path)
-    doc = _read_json(path)
+    doc, _ = read_json(path, "loop description")
     if not isinstance(doc, dict):
         raise InputError(f"{source}: a loop description must be a JSON object")
     if doc.get("schema", LOOP_SCHEMA) != LOOP_SCHEMA:

@@ -75,6 +75,8 @@ class RTHSLoop:
         mass path ``beta' G K_m H`` (their sum is ``Q``).
     cart_mode : str
         R2: "force" or "position" (see :func:`realization2`).
+    cart_mass : float or None
+        R2: the weighed cart ``m_AMD`` the loop was built with (kg); None for R1.
     """
 
     name: str
@@ -87,6 +89,7 @@ class RTHSLoop:
     top_path: ct.StateSpace = field(repr=False)
     q_paths: tuple = field(repr=False, default=())
     cart_mode: str = "position"
+    cart_mass: float | None = None
 
     @property
     def tau(self) -> float:
@@ -355,4 +358,4 @@ def realization2(structure=None, *, rig_floor_mass=None, cart_mass=None, cart=No
     top_path = ct.ss(tp[0], tp[1], tp[2][1:], tp[3][1:])
     return RTHSLoop("realization2", P, ct.ss(*_parallel(q_top, q_fix)), _delays(delays),
                     ref.damping[0], ref.stiffness[0], ref, top_path,
-                    (ct.ss(*q_top), ct.ss(*q_fix)), cart_mode)
+                    (ct.ss(*q_top), ct.ss(*q_fix)), cart_mode, m_amd)

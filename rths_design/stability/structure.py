@@ -13,6 +13,7 @@ import numpy as np
 
 from rths_design.errors import InputError
 from rths_design.stability._lti import check_finite
+from rths_design.sysid.building import story_matrix
 
 __all__ = ["Stories", "reference_frf"]
 
@@ -64,24 +65,13 @@ def _shear_transfer(top: Stories) -> tuple:
     """Base absolute acceleration -> base shear ``V_s = sum m_i a_i`` (N per m/s^2)."""
     m = np.asarray(top.masses); k = np.asarray(top.stiffness); c = np.asarray(top.damping)
     n = m.size
-    K = _story_matrix(k); C = _story_matrix(c)
+    K = story_matrix(k); C = story_matrix(c)
     Minv = np.diag(1.0 / m)
     lower = np.hstack([-Minv @ K, -Minv @ C])           # absolute accelerations
     A = np.vstack([np.hstack([np.zeros((n, n)), np.eye(n)]), lower])
     B = np.concatenate([np.zeros(n), -np.ones(n)])[:, None]
     Cout = np.vstack([m @ lower, lower])
     return A, B, Cout, np.zeros((n + 1, 1))
-
-
-def _story_matrix(v):
-    n = len(v)
-    K = np.zeros((n, n))
-    for i in range(n):
-        K[i, i] += v[i]
-        if i + 1 < n:
-            K[i, i] += v[i + 1]
-            K[i, i + 1] = K[i + 1, i] = -v[i + 1]
-    return K
 
 
 def reference_frf(structure, f_hz) -> dict:
@@ -102,7 +92,7 @@ def reference_frf(structure, f_hz) -> dict:
     st = _as_stories(structure)
     f = np.asarray(check_finite("f_hz", f_hz), float)
     m = np.asarray(st.masses)
-    K = _story_matrix(st.stiffness); C = _story_matrix(st.damping)
+    K = story_matrix(st.stiffness); C = story_matrix(st.damping)
     out = {f"floor{i + 1}": np.empty(f.size, complex) for i in range(m.size)}
     for j, fj in enumerate(f):
         s = 2j * np.pi * fj

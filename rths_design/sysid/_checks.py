@@ -92,32 +92,55 @@ def check_fs(fs):
     return fs
 
 
-def check_band(band, fs, name="band"):
-    """A frequency band ``(lo, hi)``, checked against Nyquist.
+def check_band(band, fs=None, name="band", *, below_nyquist=False):
+    """A frequency band ``(lo, hi)`` in Hz: finite, ``0 <= lo < hi``, within the Nyquist frequency of ``fs``.
+
+    The one band check of the design side: an FRF's band (sysid) may reach
+    the Nyquist frequency, a compensation band
+    (:func:`rths_design.compensation.plant.check_band`) stays below it.
 
     Parameters
     ----------
     band : (float, float) or None
-        Hz; None means ``(0, fs / 2)``.
-    fs : float
-        Sample rate, Hz.
+        Hz; None means the whole band ``(0, fs / 2)`` (with ``fs``, and not
+        ``below_nyquist``).
+    fs : float, optional
+        Sample rate, Hz (> 0); without it the band is not checked against
+        the Nyquist frequency ``fs / 2``.
     name : str
         What the band is, for the error message.
+    below_nyquist : bool
+        True: ``hi`` must be below ``fs / 2``; False: ``hi`` may equal it.
 
     Returns
     -------
     (float, float)
         ``(lo, hi)`` in Hz.
+
+    Raises
+    ------
+    InputError
+        When the band or ``fs`` breaks one of the conditions above.
     """
-    nyq = fs / 2.0
-    if band is None:
-        return 0.0, nyq
+    if band is None and fs is not None and not below_nyquist:
+        return 0.0, 0.5 * _rate(fs)
     try:
         lo, hi = (float(v) for v in band)
     except (TypeError, ValueError) as exc:
         raise InputError(f"{name} must be two frequencies (lo, hi) in Hz, got {band!r}") from exc
-    if not (np.isfinite(lo) and np.isfinite(hi)) or lo < 0 or hi <= lo:
-        raise InputError(f"{name} must satisfy 0 <= lo < hi, got ({lo}, {hi}) Hz")
-    if hi > nyq * (1 + 1e-12):
-        raise InputError(f"{name} upper edge {hi} Hz is past the Nyquist frequency {nyq} Hz")
+    if not (np.isfinite(lo) and np.isfinite(hi)) or lo < 0.0 or hi <= lo:
+        raise InputError(f"{name} must satisfy 0 <= lo < hi (Hz), got {lo:g}-{hi:g} Hz")
+    if fs is not None:
+        fs = _rate(fs)
+        nyq = 0.5 * fs
+        if (hi >= nyq) if below_nyquist else (hi > nyq * (1 + 1e-12)):
+            raise InputError(f"{name} {lo:g}-{hi:g} Hz reaches past the Nyquist frequency {nyq:g} Hz "
+                             f"(fs = {fs:g} Hz)")
     return lo, hi
+
+
+def _rate(fs):
+    fs = float(fs)
+    if not np.isfinite(fs) or fs <= 0.0:
+        raise InputError(f"fs must be a sample rate > 0 Hz, got {fs!r}")
+    return fs

@@ -27,7 +27,6 @@ central differences.  Samples slower than
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import asdict, dataclass
 
@@ -43,7 +42,8 @@ from rths_design.sysid._checks import as_signal, check_fs
 from rths_design.sysid._document import JsonDocument
 from rths_design.sysid.multisine import multisine
 
-__all__ = ["CartDriveModel", "CartDriveFit", "cart_drive_test_signal", "identify_drive", "FLOOR_ACCEL_DELAY"]
+__all__ = ["CartDriveModel", "CartDriveFit", "cart_drive_test_signal", "identify_drive", "cart_accelerometer_fit",
+           "FLOOR_ACCEL_DELAY"]
 
 #: Floor accelerometer delay assumed when none is identified: a 50 Hz, zeta 0.7 low-pass, ``2 zeta / w_n`` (s).
 FLOOR_ACCEL_DELAY = 2 * 0.7 / (2 * math.pi * 50.0)
@@ -135,18 +135,26 @@ class CartDriveModel(JsonDocument):
 
     @classmethod
     def _from_fields(cls, d):
-        d = {k: v for k, v in d.items() if k != "schema"}
-        names = [f.name for f in dataclasses.fields(cls)]
-        unknown = sorted(set(d) - set(names))
-        missing = [n for n in names[:5] if n not in d]
-        if unknown or missing:
-            raise InputError(f"unknown fields {unknown} or lacks {missing}")
-        for name, v in d.items():
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise InputError(f"{name} must be a finite number, got {v!r}")
-        if not (d["mass"] > 0 and d["force_per_volt"] > 0) or min(d["back_emf"], d["viscous"], d["coulomb"]) < 0:
-            raise InputError("need mass and force_per_volt > 0 and back_emf, viscous, coulomb >= 0")
-        return cls(**d)
+        from rths_runtime.cli import check_cart_drive  # the runtime's reader of the same file: one check
+        from rths_runtime.loops.command import CommandError
+
+        try:
+            model = cls(**check_cart_drive({k: v for k, v in d.items()
+                                            if k not in ("schema", "uncertainty", "accelerometers")}))
+        except CommandError as exc:  # from_dict names the file
+            raise InputError(str(exc).removeprefix("cart drive model has ")) from None
+        if isinstance(d.get("uncertainty"), dict):  # the fit's reported spreads (sysid.spread.drive_spread)
+            model.uncertainty = d["uncertainty"]
+        if "accelerometers" in d:  # rths cart's cart_accelerometer_fit; rths bundle checks it when it uses it
+            model.accelerometers = d["accelerometers"]
+        return model
+
+    def _to_fields(self):
+        fields = {f: getattr(self, f) for f in self.__dataclass_fields__}
+        for extra in ("uncertainty", "accelerometers"):
+            if getattr(self, extra, None):
+                fields[extra] = getattr(self, extra)
+        return fields
 
 
 def cart_drive_test_signal(*, fs=1000.0, duration=60.0, band=(0.5, 8.0), rms_acc=0.5, seed=0):
@@ -309,7 +317,7 @@ def _delayed(x, d):
     return np.interp(n - d, n, x)
 
 
-def identify_drive(volts, position, fs, floor_acc=None, *, mass=rig.CART_DESIGN_MASS, latency=None,
+def identify_drive(volts, position, fs, floor_acc=None, *, mass, latency=None,
                    sensor_delay=FLOOR_ACCEL_DELAY):
     """Fit a cart drive from a playback under the rig's position loop, with the rig's conventions.
 
@@ -322,7 +330,7 @@ def identify_drive(volts, position, fs, floor_acc=None, *, mass=rig.CART_DESIGN_
     floor_acc : array_like, optional
         The floor accelerometer (m/s^2), when the floor moves.
     mass : float
-        Moving mass, kg (default the cart with two weights).
+        Moving mass, kg: the cart with its weights, weighed (required).
     latency : float, optional
         Written voltage to force, s (default 1.5 samples: the card's latch and hold).
     sensor_delay : float
@@ -331,13 +339,112 @@ def identify_drive(volts, position, fs, floor_acc=None, *, mass=rig.CART_DESIGN_
     Returns
     -------
     model : CartDriveModel
+        With ``model.uncertainty``: the fit's relative spreads
+        (:func:`rths_design.sysid.spread.drive_spread`), written to CART.json.
     report : dict
-        The model's fields with ``damping``, the fit's ``r2``, ``n_samples`` and
-        the ``floor_acc_delay_ms`` used.
+        The model's fields with ``damping``, the fit's ``r2``, ``n_samples``,
+        the ``floor_acc_delay_ms`` used and the spreads (``uncertainty``).
     """
     latency = 1.5 / fs if latency is None else latency
     fit = CartDriveFit(mass=mass, latency=latency, floor_acc_delay=sensor_delay).fit(volts, position, fs,
                                                                                     floor_acc=floor_acc)
     m = fit.model_
+    from rths_design.sysid.spread import drive_spread
+
+    # the fit's own error, reported with the model (CART.json's ``uncertainty``; rths bundle carries it)
+    m.uncertainty = drive_spread(volts, position, fs, floor_acc, mass=mass, latency=latency, sensor_delay=sensor_delay)
     return m, dict(asdict(m), damping=m.damping, r2=fit.report_["r2"], n_samples=fit.report_["n_samples"],
-                   floor_acc_delay_ms=1e3 * sensor_delay)
+                   floor_acc_delay_ms=1e3 * sensor_delay,
+                   uncertainty={k: m.uncertainty[k] for k in ("drive_alpha", "drive_beta", "drive_coulomb")})
+
+
+def cart_accelerometer_fit(cart_acc, cart_pos, floor_acc, fs, *, floor_gain=1.0, band=(0.5, 10.0), zeta=0.7,
+                           trim=1.0):
+    """The cart accelerometer's sensitivity and delay, and the floor accelerometer's delay, from one record.
+
+    The cart's accelerometer reads its absolute acceleration, the encoder's
+    second difference (the cart relative to its floor, no sensor dynamics)
+    plus the floor's; the floor accelerometer reads the floor's.  With both
+    accelerometers the project's second-order model ``g S(s; tau)``
+    (:func:`~rths_design.compensation.mass_path.sensor_model`, damping
+    ``zeta``, group delay ``tau``) the record obeys, per frequency,
+
+        C = g_c S(tau_c) (E + F / (g_f S(tau_f)))
+
+    (``C``, ``E``, ``F`` the spectra of the cart accelerometer, the encoder's
+    second difference and the floor accelerometer; ``g_f`` the floor's
+    sensitivity, identified by the building fit).  ``g_c``, ``tau_c`` and
+    ``tau_f`` are fitted by least squares over ``band`` on a cart-drive
+    record (``rths excite cart-drive``, the cart free on ``bottom``): the
+    floor's own resonance makes ``F / E`` vary over the band, which separates
+    the two delays.  The force loop tracks ``m_AMD`` times the cart
+    accelerometer's reading, so its sensitivity is the force's scale and its
+    delay the force's lag; the floor accelerometer's delay is Realization
+    2's loop sensor delay (it differs from the table accelerometer's by up to
+    10 % on another unit).
+
+    Parameters
+    ----------
+    cart_acc, cart_pos, floor_acc : array_like
+        The record's ``cartN_acc`` (m/s^2, nominal sensitivity), ``cartN_pos``
+        (m, relative to the floor) and ``floorN_acc`` (m/s^2, nominal sensitivity).
+    fs : float
+        Sample rate, Hz.
+    floor_gain : float
+        The floor accelerometer's sensitivity relative to its nominal (identified).
+    band : (float, float)
+        Fit band, Hz.
+    zeta : float
+        Damping of the accelerometer model.
+    trim : float
+        Seconds dropped at both ends, s.
+
+    Returns
+    -------
+    dict
+        ``gain`` (the cart accelerometer's sensitivity relative to nominal),
+        ``delay`` (s), ``floor_delay`` (s), ``rms_residual`` (relative to the
+        cart accelerometer's in-band rms) and ``band_hz``.
+    """
+    from scipy.optimize import least_squares
+
+    fs = check_fs(fs)
+    c = as_signal(cart_acc, "cart_acc")
+    x = as_signal(cart_pos, "cart_pos")
+    f_acc = as_signal(floor_acc, "floor_acc")
+    if not (c.size == x.size == f_acc.size):
+        raise InputError(f"cart_acc, cart_pos and floor_acc must have the same length, got {c.size}, {x.size}, "
+                         f"{f_acc.size}")
+    if not (np.isfinite(floor_gain) and 0.5 < floor_gain < 2.0):
+        raise InputError(f"floor_gain: expected a sensitivity in (0.5, 2), found {floor_gain!r}")
+    e = np.zeros_like(x)
+    e[1:-1] = (x[2:] - 2 * x[1:-1] + x[:-2]) * fs * fs
+    n0 = int(round(trim * fs))
+    sl = slice(n0, x.size - n0)
+    if sl.stop - sl.start < int(10 * fs):
+        raise InputError(f"record of {x.size / fs:g} s is too short for the cart accelerometer fit (>= 10 s "
+                         f"after trimming {trim:g} s at both ends)")
+    win = np.hanning(sl.stop - sl.start)
+    C, E, F = (np.fft.rfft((s[sl] - s[sl].mean()) * win) for s in (c, e, f_acc))
+    f = np.fft.rfftfreq(sl.stop - sl.start, 1.0 / fs)
+    keep = (f >= band[0]) & (f <= band[1])
+    if keep.sum() < 10:
+        raise InputError(f"band {band} Hz holds fewer than 10 frequencies")
+    s = 2j * np.pi * f[keep]
+    C, E, F = C[keep], E[keep], F[keep]
+
+    def sensor(tau):
+        w = 2 * zeta / tau
+        return w * w / (s * s + 2 * zeta * w * s + w * w)
+
+    def residual(theta):
+        g, tc, tf = theta
+        r = C - g * sensor(tc) * (E + F / (floor_gain * sensor(tf)))
+        return np.concatenate([r.real, r.imag])
+
+    tau0 = FLOOR_ACCEL_DELAY
+    sol = least_squares(residual, [1.0, tau0, tau0], bounds=([0.5, 1e-4, 1e-4], [2.0, 0.05, 0.05]),
+                        x_scale=[0.01, 1e-4, 1e-4])
+    g, tc, tf = (float(v) for v in sol.x)
+    rel = float(np.sqrt(np.sum(sol.fun ** 2) / np.sum(np.abs(C) ** 2)))
+    return {"gain": g, "delay": tc, "floor_delay": tf, "rms_residual": rel, "band_hz": [float(b) for b in band]}

@@ -241,6 +241,8 @@ class RationalFit:
             "n_points": int(sel.freq.size), "n_zeros": int(self.n_zeros), "n_poles": int(self.n_poles),
             "band": [float(sel.freq[0]), float(sel.freq[-1])], "weighting": self.weighting,
             "cost": cost, "time_s": elapsed,
+            # signed model / data error at each fitted frequency: what a design over a sub-band may rely on
+            "errors": {"freq_hz": sel.freq.tolist(), "gain_db": err_db.tolist(), "phase_deg": err_deg.tolist()},
         })
         return res
 

@@ -14,14 +14,14 @@ API a user has: :func:`rths_design.lab.play` for open-loop playback and
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
 
 __all__ = ["FS", "ACTUATOR_LATENCY", "PAPER", "PAPER_EARTHQUAKES", "check_run", "relative", "run_entry",
            "pyplot", "plot_frfs", "plot_pair", "paper_earthquakes", "fit_rths_scale", "run_rths",
-           "aligned_numerical", "ground_acceleration", "modes_and_peaks", "floor_errors"]
+           "aligned_numerical", "ground_acceleration", "modes_and_peaks", "compare_modes", "floor_errors",
+           "save_figure"]
 
 #: Loop rate of every run, Hz.
 FS = 1000.0
@@ -97,6 +97,15 @@ def pyplot():
     return plt
 
 
+def save_figure(fig, path, dpi=100):
+    """Lay out the figure ``fig``, write it to ``path`` at ``dpi`` dots per inch and close it."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+
+
 def plot_frfs(frfs, path, title, paper_lines):
     """Bode figure with coherence of several FRFs, with the paper's frequencies marked.
 
@@ -132,9 +141,7 @@ def plot_frfs(frfs, path, title, paper_lines):
     axes[2].set_xlim(0.3, 30)
     for ax in axes:
         ax.grid(True, which="both", alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def plot_pair(path, reference, floors, title):
@@ -163,9 +170,7 @@ def plot_pair(path, reference, floors, title):
     np.atleast_1d(axes)[0].legend(fontsize=8)
     np.atleast_1d(axes)[0].set_title(title)
     np.atleast_1d(axes)[-1].set_xlabel("time (s)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def paper_earthquakes(motions_dir):
@@ -190,8 +195,11 @@ def paper_earthquakes(motions_dir):
     return [("Kanai-Tajimi (seed 0)", kanai_tajimi(duration=30.0, seed=0), "kanai_tajimi(duration=30, seed=0)")]
 
 
-def fit_rths_scale(bundle, xg, fraction=0.95):
-    """A scale the runtime's preflight accepts for a test of ``xg``: ``fraction`` of the largest that passes.
+def fit_rths_scale(bundle, xg, fraction=1.0):
+    """The largest scale of ``xg`` the runtime's preflight accepts (times ``fraction``).
+
+    The preflight solves for it itself (:attr:`rths_runtime.loops.preflight.Preflight.max_scale`: the motion
+    at that scale passes, at ``1 + SCALE_RTOL`` times it does not), so a test is played at it as it is.
 
     Parameters
     ----------
@@ -200,7 +208,7 @@ def fit_rths_scale(bundle, xg, fraction=0.95):
     xg : array_like
         Ground (table) displacement at scale 1, m.
     fraction : float
-        Of the largest passing scale (the preflight's own margin is on top).
+        Of the largest passing scale (1: the preflight's own margin is the margin).
 
     Returns
     -------
@@ -209,23 +217,7 @@ def fit_rths_scale(bundle, xg, fraction=0.95):
     """
     from rths_runtime.loops.preflight import preflight
 
-    x = np.asarray(xg, float)
-    scale = preflight(bundle, x.tolist()).max_scale
-    # the part of a prediction that does not scale (the friction mismatch's sign pattern, through the loop)
-    # depends on the motion's level: check again at the scale found, and keep the largest one that passed
-    passed = 0.0
-    for _ in range(8):
-        if not 0.0 < scale < math.inf:
-            break
-        again = preflight(bundle, (scale * x).tolist()).max_scale
-        if again >= 1.0:
-            passed = max(passed, scale)
-            if again < 1.01:
-                break
-            scale *= again
-        else:  # refused at the scale it named: the non-scaling part grew with the level; step below it
-            scale *= 0.97 * again
-    return fraction * (passed if math.isfinite(scale) else scale)
+    return fraction * float(preflight(bundle, [float(v) for v in np.asarray(xg, float)]).max_scale)
 
 
 def run_rths(spec, bundle, xg, path, *, seed=0):
@@ -335,6 +327,40 @@ def modes_and_peaks(ag, outputs, bands):
     modes = ModalFit(n_modes=len(bands), band=(0.5, 6.0)).fit(frf).modes_
     peaks = {name: frf_peaks(ag, y, FS, bands) for name, y in outputs.items()}
     return frf, modes, peaks
+
+
+def compare_modes(ag, full, hybrid, bands=((0.8, 2.0), (2.8, 4.5))):
+    """A hybrid test's modes and FRF peaks against the full test's (:func:`modes_and_peaks` of each), per mode.
+
+    Parameters
+    ----------
+    ag : numpy.ndarray
+        Ground acceleration, m/s^2.
+    full, hybrid : dict
+        Floor name (``floor1``, ...) -> floor acceleration of the full and of the hybrid test, m/s^2.
+    bands : sequence of (float, float)
+        One search band per mode, Hz.
+
+    Returns
+    -------
+    frf_full, frf_hybrid : FRF
+        The LPM estimates.
+    modes : list of dict
+        Per mode: ``mode``, ``freq_hz`` and ``full_freq_hz`` (Hz), ``freq_error`` (relative), ``damping`` and
+        ``full_damping``, and per floor ``{floor}_peak_db``, ``{floor}_full_peak_db``, ``{floor}_peak_error_db`` (dB).
+    """
+    f_full, m_full, p_full = modes_and_peaks(ag, full, bands)
+    f_hyb, m_hyb, p_hyb = modes_and_peaks(ag, hybrid, bands)
+    modes = []
+    for j, (a, b) in enumerate(zip(m_hyb, m_full)):
+        row = {"mode": j + 1, "freq_hz": a.freq_hz, "full_freq_hz": b.freq_hz,
+               "freq_error": relative(a.freq_hz, b.freq_hz), "damping": a.damping, "full_damping": b.damping}
+        for floor in hybrid:
+            row[f"{floor}_peak_db"] = p_hyb[floor][j][1]
+            row[f"{floor}_full_peak_db"] = p_full[floor][j][1]
+            row[f"{floor}_peak_error_db"] = p_hyb[floor][j][1] - p_full[floor][j][1]
+        modes.append(row)
+    return f_full, f_hyb, modes
 
 
 def floor_errors(reference, floors, prefix=""):

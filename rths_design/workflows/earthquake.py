@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rths_design.workflows.common import FS, check_run, pyplot, run_entry
+from rths_design.workflows.common import FS, check_run, pyplot, run_entry, save_figure
 
 __all__ = ["PREFERRED_MOTIONS", "FIT_FRACTION", "EarthquakeRun", "pick_motion", "play_earthquake",
            "compare_to_reference", "step_earthquake"]
@@ -146,9 +146,7 @@ def _plot_time_history(record, path, title):
     axes[2].legend(fontsize=8)
     for ax in axes:
         ax.grid(True, alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def step_earthquake(ctx):
@@ -256,7 +254,5 @@ def compare_to_reference(ctx, record, name, title):
     axes[0].legend(fontsize=8)
     axes[0].set_title(f"{title} beside the full test")
     axes[-1].set_xlabel("time (s)")
-    fig.tight_layout()
-    fig.savefig(ctx.out / f"{name}.png", dpi=100)
-    plt.close(fig)
+    save_figure(fig, ctx.out / f"{name}.png")
     return table, {ch: dict(r) for ch, r in ev.responses.items()}, {name: f"{name}.png"}

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rths_design.workflows.common import FS, PAPER, check_run, plot_frfs, pyplot, relative, run_entry
+from rths_design.workflows.common import FS, PAPER, check_run, plot_frfs, pyplot, relative, run_entry, save_figure
 
 __all__ = ["TwinIdentification", "identify_modes", "identify_twin", "fit_building", "step_blwn_full",
            "step_blwn_top"]
@@ -242,9 +242,7 @@ def _plot_building(frf, model, path):
     axes[1].set_xlabel("frequency (Hz)")
     for ax in axes:
         ax.grid(True, which="both", alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def step_blwn_full(ctx):

@@ -81,7 +81,7 @@ def weighed_masses(seed, variation):
     return dict(masses, m2=round(top["floor"] + top["cart"], 9))
 
 
-def identify_unit(seed, out, *, variation=VARIATION, full_s=600.0, calibrate=True, log=print):
+def identify_unit(seed, out, *, variation=VARIATION, full_s=600.0, calibrate=True, force_loop=True, log=print):
     """The identification part of the campaign on a unit: building, Realization 1 and 2 bundles.
 
     Parameters
@@ -98,6 +98,9 @@ def identify_unit(seed, out, *, variation=VARIATION, full_s=600.0, calibrate=Tru
         Identify the accelerometers' sensitivities (the building fit's
         per-floor gains, the table accelerometer against the encoder) and
         give the loop's to the bundles; without it the nominal ones are used.
+    force_loop : bool
+        Realization 2 with the cart force loop (``build_test_bundle(force_loop=True)``),
+        its cart accelerometer's delay and sensitivity identified.
     log : callable
         One-line progress messages.
 
@@ -110,6 +113,7 @@ def identify_unit(seed, out, *, variation=VARIATION, full_s=600.0, calibrate=Tru
     """
     from rths_design.sysid.building import ShearBuilding
     from rths_design.sysid.delays import accelerometer_gains
+    from rths_design.sysid.spread import identified_uncertainty
     from rths_design.workflows.identification import fit_building, identify_twin
     from rths_design.workflows.realization1 import realization1_bundle
     from rths_design.workflows.realization2 import realization2_design
@@ -139,22 +143,38 @@ def identify_unit(seed, out, *, variation=VARIATION, full_s=600.0, calibrate=Tru
     r1, delays, residual = realization1_bundle(building, out, seed=seed, variation=variation,
                                                bundle_options={"sensor_gain": gains["floor2_acc"]})
     log(f"unit {seed}: cart drive")
-    drive = identify_cart(seed, variation, masses["cart"], delays["sensor"], gains["floor1_acc"])
+    drive, accelerometers = identify_cart(seed, variation, masses["cart"], gains["floor1_acc"], out)
+    log(f"unit {seed}: cart accelerometer gain {accelerometers['gain']:.4f}, delay "
+        f"{1e3 * accelerometers['delay']:.3f} ms; floor-1 accelerometer delay {1e3 * accelerometers['floor_delay']:.3f} ms")
     log(f"unit {seed}: Realization 2 bundle")
-    design = realization2_design(building, out, seed=seed, cart_drive=drive,
+    design = realization2_design(building, out, seed=seed, cart_drive=drive, accelerometers=accelerometers,
                                  bundle_options={"rig_floor_mass": masses["floor"], "cart_mass": masses["cart"],
-                                                 "sensor_gain": gains["floor1_acc"]})
+                                                 "sensor_gain": gains["floor1_acc"], "force_loop": bool(force_loop),
+                                                 "uncertainty": identified_uncertainty(
+                                                     building_fit=fit, frf=ident.frf, calibration_record=ident.record,
+                                                     drive=drive.get("uncertainty"), noise_record=ident.record,
+                                                     names={"building": str(out / "building.json"),
+                                                            "cart": str(out / "cart_drive.rec"),
+                                                            "noise": "the BLWN record of full"})})
     margin = design.loop.margin()
     info = {"seed": seed, "variation": variation, "masses": masses, "modes": ident.modes,
             "building_parameters": params, "delays": {k: float(v) for k, v in delays.items()},
             "r1_trim": float(residual), "r2_margin": float(margin.tau), "cart_drive": drive,
-            "gains": gains, "calibrated": bool(calibrate)}
+            "accelerometers": accelerometers, "gains": gains, "calibrated": bool(calibrate),
+            "force_loop": bool(force_loop)}
     info_path.write_text(json.dumps(info, indent=1, default=float))
     return dict(info, building=building, r1=r1, r2=design.bundle)
 
 
-def identify_cart(seed, variation, mass, sensor_delay, floor_gain, duration=30.0):
-    """The cart drive of unit ``seed`` as ``rths cart --mass`` fits it: cart-drive excitation on ``bottom``.
+def identify_cart(seed, variation, mass, floor_gain, out, duration=30.0):
+    """The cart drive and the floor-1 and cart accelerometers of unit ``seed``, from one cart-drive record.
+
+    The cart-drive excitation is played on ``bottom`` (``rths excite
+    cart-drive``, ``rths run --excitation``: the record ``out/cart_drive.rec``
+    has every channel); :func:`~rths_design.sysid.cart.cart_accelerometer_fit`
+    gives the cart accelerometer's sensitivity and delay and the floor-1
+    accelerometer's own delay (not the table's), and the drive is fitted as
+    ``rths cart --mass`` fits it with that floor delay.
 
     Parameters
     ----------
@@ -164,26 +184,41 @@ def identify_cart(seed, variation, mass, sensor_delay, floor_gain, duration=30.0
         Its variation.
     mass : float
         The weighed cart, kg.
-    sensor_delay : float
-        The identified accelerometer delay, s.
     floor_gain : float
         The floor-1 accelerometer's identified sensitivity (its reading is divided by it).
+    out : Path
+        The unit's folder.
     duration : float
         Length of the excitation, s.
 
     Returns
     -------
-    dict
-        The :class:`~rths_design.sysid.cart.CartDriveModel` fields, ``damping`` and the fit's ``r2``.
+    drive : dict
+        The :class:`~rths_design.sysid.cart.CartDriveModel` fields, ``damping``, the fit's ``r2`` and its
+        reported spreads (``uncertainty``, :func:`~rths_design.sysid.spread.drive_spread`).
+    accelerometers : dict
+        :func:`~rths_design.sysid.cart.cart_accelerometer_fit`'s result with the ``record``.
     """
-    from rths_design.compensation.twin_check import record_run
-    from rths_design.sysid.cart import cart_drive_test_signal, identify_drive
+    from rths_design.io import load_record
+    from rths_design.sysid.cart import cart_accelerometer_fit, cart_drive_test_signal, identify_drive
+    from rths_runtime import rig as R
+    from rths_runtime.loops import open_rig, run_playback
 
-    cmd = cart_drive_test_signal(duration=duration, seed=seed).displacement
-    run = record_run("bottom", np.zeros(cmd.size), cmd, seed=seed, variation=variation)
-    _, report = identify_drive(run["cart_volts"], run["cart1_pos"], FS, np.asarray(run["floor1_acc"]) / floor_gain,
-                               mass=mass, sensor_delay=sensor_delay)
-    return {k: float(v) for k, v in report.items() if isinstance(v, (int, float))}
+    path = Path(out) / "cart_drive.rec"
+    if not path.is_file():
+        cmd = cart_drive_test_signal(duration=duration, seed=seed).displacement
+        rig = open_rig(unit_spec("bottom", variation), fs=FS, seed=seed, recorder=str(path))
+        try:
+            run_playback(rig, [0.0] * cmd.size, cart_cmd=list(map(float, cmd)), cart=1)
+        finally:
+            rig.card.close()
+    rec = load_record(path)
+    acc = cart_accelerometer_fit(rec["cart1_acc"], rec["cart1_pos"], rec["floor1_acc"], FS, floor_gain=floor_gain)
+    model, report = identify_drive(rec["ao1"] * R.CART_AMP_GAIN, rec["cart1_pos"], FS,
+                                   np.asarray(rec["floor1_acc"]) / floor_gain, mass=mass, sensor_delay=acc["floor_delay"])
+    return (dict({k: float(v) for k, v in report.items() if isinstance(v, (int, float))},
+                 uncertainty=model.uncertainty),
+            dict(acc, record=str(path)))
 
 
 def _true_stories(seed, variation):
@@ -236,12 +271,13 @@ def _largest_scale(bundle, xg):
     return 0.98 * float(preflight(bundle, list(map(float, xg))).max_scale)
 
 
-def run_cell(seed, motion, out, *, variation=VARIATION, full_s=600.0, calibrate=True, r2_scale=None, log=print):
+def run_cell(seed, motion, out, *, variation=VARIATION, full_s=600.0, calibrate=True, r2_scale=None,
+             force_loop=True, realizations=("r1", "r2"), log=print):
     """One cell: unit ``seed`` (identified once, cached), ground motion ``motion``, both realizations.
 
-    One scale for both realizations (98 % of the largest Realization 1's
-    pre-run check accepts, or ``r2_scale``), so one full test is the
-    reference of both.
+    Each realization at its own scale, 98 % of the largest its pre-run check
+    accepts (Realization 2's cart stroke allows about a fifteenth of
+    Realization 1's), each against the unit's full test at that scale.
 
     Parameters
     ----------
@@ -258,14 +294,18 @@ def run_cell(seed, motion, out, *, variation=VARIATION, full_s=600.0, calibrate=
     calibrate : bool
         Identify and apply the accelerometers' sensitivities (:func:`identify_unit`).
     r2_scale : float, optional
-        The scale of the motion (default: 98 % of the largest one Realization 1's pre-run check accepts).
+        Realization 2's scale of the motion (default: 98 % of the largest one its pre-run check accepts).
+    force_loop : bool
+        Realization 2 with the cart force loop (:func:`identify_unit`).
+    realizations : sequence of str
+        Which to run: ``"r1"``, ``"r2"``.
     log : callable
         One-line progress messages.
 
     Returns
     -------
     dict
-        ``scale``, per realization ``r1``/``r2``: ``floors`` (the accelerometers),
+        ``scale`` (Realization 1's), per realization ``r1``/``r2``: ``scale``, ``floors`` (the accelerometers),
         ``true`` (the twin's truth, diagnostics), ``lag_s``; ``unit`` (modes,
         margin, masses).
     """
@@ -276,29 +316,37 @@ def run_cell(seed, motion, out, *, variation=VARIATION, full_s=600.0, calibrate=
     from rths_design.workflows.common import run_rths
 
     out = Path(out) / f"unit{seed}"
-    unit = identify_unit(seed, out, variation=variation, full_s=full_s, calibrate=calibrate, log=log)
+    unit = identify_unit(seed, out, variation=variation, full_s=full_s, calibrate=calibrate, force_loop=force_loop,
+                         log=log)
     label, xg = matrix_motion(motion)
-    scale = _largest_scale(unit["r1"], xg) if r2_scale is None else float(r2_scale)
-    xs = xg * scale
+    scale = _largest_scale(unit["r1"], xg)
+    scales = {"r1": scale}
+    if "r2" in realizations:
+        scales["r2"] = _largest_scale(unit["r2"], xg) if r2_scale is None else float(r2_scale)
     name = f"quake{motion}"
-    ref, _ = play(unit_spec("full", variation), xs, FS, out / f"{name}_full.rec", seed=seed, truth=True)
     cell = {"unit": seed, "motion": label, "scale": float(scale),
-            "unit_info": {k: unit[k] for k in ("masses", "modes", "delays", "r1_trim", "r2_margin", "gains")}}
+            "unit_info": {k: unit.get(k) for k in ("masses", "modes", "delays", "r1_trim", "r2_margin", "gains",
+                                                   "accelerometers")}}
     for key, config in (("r1", "top"), ("r2", "bottom")):
+        if key not in realizations:
+            continue
         bundle = unit[key]
+        xs = xg * scales[key]
+        full_name = f"{name}_full.rec" if key == "r1" else f"{name}_full_r2_{scales[key]:.6g}.rec"
+        ref, _ = play(unit_spec("full", variation), xs, FS, out / full_name, seed=seed, truth=True)
         try:
             rec, summary = run_rths(unit_spec(config, variation), bundle, xs, out / f"{name}_{key}.rec", seed=seed)
         except TestError as exc:  # the pre-run check refused the motion: nothing ran
-            cell[key] = {"tripped": False, "refused": True, "reason": str(exc)}
+            cell[key] = {"scale": float(scales[key]), "tripped": False, "refused": True, "reason": str(exc)}
             log(f"unit {seed} {label} {key}: refused: {exc}")
             continue
         except RthsError as exc:
-            cell[key] = {"tripped": True, "reason": str(exc)}
+            cell[key] = {"scale": float(scales[key]), "tripped": True, "reason": str(exc)}
             log(f"unit {seed} {label} {key}: {exc}")
             continue
         floors, lag = lab_errors(ref, rec, gains=unit["gains"])
         raw, _ = lab_errors(ref, rec, gains=unit["gains"], align=False)
-        cell[key] = {"floors": floors, "unaligned": raw, "lag_s": lag,
+        cell[key] = {"scale": float(scales[key]), "floors": floors, "unaligned": raw, "lag_s": lag,
                      "true": _true_errors(ref, rec, bundle, lag), "tripped": bool(summary.get("tripped"))}
         log(f"unit {seed} {label} {key}: NRMSE " + ", ".join(
             f"{ch} {100 * r['nrmse']:.2f} %" for ch, r in floors.items()) + f" (lag {1e3 * lag:+.2f} ms; unaligned "

@@ -17,9 +17,9 @@ import json
 
 import numpy as np
 
-from rths_design.workflows.common import (FS, PAPER, aligned_numerical, fit_rths_scale, floor_errors,
-                                          ground_acceleration, modes_and_peaks, paper_earthquakes, plot_frfs,
-                                          plot_pair, relative, run_entry, run_rths)
+from rths_design.workflows.common import (FS, PAPER, aligned_numerical, compare_modes, fit_rths_scale, floor_errors,
+                                          ground_acceleration, paper_earthquakes, plot_frfs, plot_pair, run_entry,
+                                          run_rths)
 
 __all__ = ["realization1_bundle", "step_realization1"]
 
@@ -103,20 +103,9 @@ def step_realization1(ctx):
     full, _ = play("twin:full", playback_command(xg, FS, lead=lead), FS, out / "r1_blwn_full.rec", seed=seed)
     hyb, run = run_rths("twin:top", bundle, xg, out / "r1_blwn.rec", seed=seed)
     ag = ground_acceleration(xg)
-    bands = ((0.8, 2.0), (2.8, 4.5))
-    f_full, m_full, p_full = modes_and_peaks(ag, {"floor1": full["floor1_acc"], "floor2": full["floor2_acc"]},
-                                             bands)
-    f_hyb, m_hyb, p_hyb = modes_and_peaks(ag, {"floor1": aligned_numerical(hyb, bundle, "num_a1"),
-                                               "floor2": hyb["floor2_acc"]}, bands)
-    modes = []
-    for j, (a, b) in enumerate(zip(m_hyb, m_full)):
-        row = {"mode": j + 1, "freq_hz": a.freq_hz, "full_freq_hz": b.freq_hz,
-               "freq_error": relative(a.freq_hz, b.freq_hz), "damping": a.damping, "full_damping": b.damping}
-        for floor in ("floor1", "floor2"):
-            row[f"{floor}_peak_db"] = p_hyb[floor][j][1]
-            row[f"{floor}_full_peak_db"] = p_full[floor][j][1]
-            row[f"{floor}_peak_error_db"] = p_hyb[floor][j][1] - p_full[floor][j][1]
-        modes.append(row)
+    f_full, f_hyb, modes = compare_modes(ag, {"floor1": full["floor1_acc"], "floor2": full["floor2_acc"]},
+                                         {"floor1": aligned_numerical(hyb, bundle, "num_a1"),
+                                          "floor2": hyb["floor2_acc"]})
     plot_frfs([("full test", f_full, "-"), ("Realization 1", f_hyb, "--")], out / "r1_frf.png",
               "Realization 1 (top story physical) against the full test", PAPER["full_modes_hz"])
     # earthquakes (paper Figs. 6.7-6.9)

@@ -21,8 +21,8 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from rths_design.workflows.common import (FS, PAPER, aligned_numerical, fit_rths_scale, floor_errors,
-                                          ground_acceleration, modes_and_peaks, paper_earthquakes, plot_frfs,
-                                          plot_pair, relative, run_entry, run_rths)
+                                          ground_acceleration, compare_modes, paper_earthquakes, plot_frfs,
+                                          plot_pair, run_entry, run_rths)
 
 __all__ = ["ONSET_FACTORS", "DETECTOR_DELAY", "GROWTH_THRESHOLD", "Realization2Design", "realization2_design",
            "energy_growth", "run_delayed", "onset_check", "realization2_floors", "step_realization2"]
@@ -62,7 +62,7 @@ class Realization2Design:
     alternatives: dict
 
 
-def realization2_design(building, out, *, seed=0, cart_drive=None, bundle_options=None):
+def realization2_design(building, out, *, seed=0, cart_drive=None, accelerometers=None, bundle_options=None):
     """Realization 2 bundle from the identified parts, and the drive model of its loop from the same parts.
 
     The sensor delay is the identified one (``delays_from_record`` on the
@@ -88,6 +88,13 @@ def realization2_design(building, out, *, seed=0, cart_drive=None, bundle_option
         Seed of the playback and the twin.
     cart_drive : dict, optional
         Identified cart drive (the :class:`~rths_design.sysid.cart.CartDriveModel` fields).
+    accelerometers : dict, optional
+        The floor-1 and cart accelerometers identified from a cart-drive
+        record (:func:`rths_design.sysid.cart.cart_accelerometer_fit`:
+        ``floor_delay``, ``delay``, ``gain``, with ``record``): the floor's
+        delay then replaces the table accelerometer's as the loop's sensor
+        delay, and with ``bundle_options["force_loop"]`` the cart's delay and
+        sensitivity go to the force loop.
     bundle_options : dict
         More keyword arguments of :func:`rths_design.bundles.build_test_bundle`: the weighed
         ``rig_floor_mass`` (required) and ``cart_mass``, ``compensators``, ``washout_hz``...
@@ -112,6 +119,11 @@ def realization2_design(building, out, *, seed=0, cart_drive=None, bundle_option
     else:
         record, _ = play("twin:top", blwn(20.0, fs=FS, seed=seed + 11), FS, path, seed=seed)
     sensor = float(delays_from_record(record)["sensor"])
+    sensor_source = {"source": "identified", "record": str(path), "fit": "delays_from_record (table accelerometer)"}
+    acc = dict(accelerometers or {})
+    if acc:  # the floor-1 accelerometer's own delay (the table's differs by up to 10 % on another unit)
+        sensor = float(acc["floor_delay"])
+        sensor_source = {"source": "identified", "record": str(acc.get("record")), "fit": "cart_accelerometer_fit"}
     if cart_drive is not None:
         cart = CartDriveModel(**{f.name: float(cart_drive[f.name]) for f in fields(CartDriveModel)})
         source = "identified (compensation step, CartDriveFit)"
@@ -120,12 +132,17 @@ def realization2_design(building, out, *, seed=0, cart_drive=None, bundle_option
         source = "datasheet (nominal, no Coulomb friction)"
     options = dict(bundle_options or {})
     comps = dict({"mass": "auto"}, **options.pop("compensators", {}))
-    identified = {"delays.sensor": {"source": "identified", "record": str(path), "fit": "delays_from_record"},
+    identified = {"delays.sensor": sensor_source,
                   **{k: {"source": "identified", "fit": "the identification step's shear building"}
                      for k in ("stories", "m2", "m1_reference")}}
     if cart is not None:
         identified.update({f"cart.{k}": {"source": "identified", "fit": "the compensation step's CartDriveFit"}
                            for k in ("force_per_volt", "damping", "coulomb")})
+    if acc and options.get("force_loop"):
+        options.setdefault("cart_sensor_delay", float(acc["delay"]))
+        options.setdefault("cart_sensor_gain", float(acc["gain"]))
+        identified.update({f"cart.force_loop.sensor_{k}": {"source": "identified", "record": str(acc.get("record")),
+                                                            "fit": "cart_accelerometer_fit"} for k in ("delay", "gain")})
     options["sources"] = dict(identified, **options.get("sources", {}))
     doc = build_test_bundle(2, building, 1, FS, delays={"sensor": sensor}, compensators=comps, cart=cart, **options)
     (out / "bundles").mkdir(exist_ok=True)
@@ -136,7 +153,8 @@ def realization2_design(building, out, *, seed=0, cart_drive=None, bundle_option
                       c1=float(building.damping[0]), force_per_volt=float(doc["cart"]["force_per_volt"]),
                       damping=float(doc["cart"]["damping"]),
                       sensor_hz=2 * zeta / sensor / (2 * np.pi), sensor_zeta=zeta,
-                      velocity_filter_hz=R.VELOCITY_FILTER_HZ, sensor_gain=float(par.get("sensor_gain", 1.0)))
+                      velocity_filter_hz=R.VELOCITY_FILTER_HZ, sensor_gain=float(par.get("sensor_gain", 1.0)),
+                      **_cart_sensor(doc["cart"].get("force_loop"), zeta))
     loop = realization2(cart_mode="drive", bundle=doc, plant=plant)
     # the same loop with the mass path uncompensated (K_m = 1) and with the first-order lead, for comparison
     others = {}
@@ -146,6 +164,14 @@ def realization2_design(building, out, *, seed=0, cart_drive=None, bundle_option
                                 cart=cart, **options)
         others[label] = realization2(cart_mode="drive", bundle=alt, plant=plant).margin()
     return Realization2Design(load_test_bundle(path, fs=FS), doc, loop, source, others)
+
+
+def _cart_sensor(loop, zeta):
+    """The cart accelerometer of ``loop`` (``cart.force_loop``) with damping ``zeta`` as CartPlant fields; {} if none."""
+    if not loop:
+        return {}
+    return {"cart_sensor_hz": 2 * zeta / float(loop["sensor_delay"]) / (2 * np.pi), "cart_sensor_zeta": zeta,
+            "cart_sensor_gain": float(loop.get("sensor_gain", 1.0))}
 
 
 def energy_growth(energy, start, window=1.0):
@@ -348,19 +374,8 @@ def step_realization2(ctx):
     hyb, run = run_rths("twin:bottom", bundle, xg, ctx.out / "r2_blwn.rec", seed=ctx.seed)
     true, _ = realization2_floors(hyb, bundle)
     ag = ground_acceleration(xg)
-    bands = ((0.8, 2.0), (2.8, 4.5))
-    f_full, m_full, p_full = modes_and_peaks(ag, {"floor1": full["true_floor1_acc"],
-                                                   "floor2": full["true_floor2_acc"]}, bands)
-    f_hyb, m_hyb, p_hyb = modes_and_peaks(ag, {"floor1": true["floor1_acc"], "floor2": true["floor2_acc"]}, bands)
-    modes = []
-    for j, (a, b) in enumerate(zip(m_hyb, m_full)):
-        row = {"mode": j + 1, "freq_hz": a.freq_hz, "full_freq_hz": b.freq_hz,
-               "freq_error": relative(a.freq_hz, b.freq_hz), "damping": a.damping, "full_damping": b.damping}
-        for floor in ("floor1", "floor2"):
-            row[f"{floor}_peak_db"] = p_hyb[floor][j][1]
-            row[f"{floor}_full_peak_db"] = p_full[floor][j][1]
-            row[f"{floor}_peak_error_db"] = p_hyb[floor][j][1] - p_full[floor][j][1]
-        modes.append(row)
+    f_full, f_hyb, modes = compare_modes(ag, {"floor1": full["true_floor1_acc"], "floor2": full["true_floor2_acc"]},
+                                         {"floor1": true["floor1_acc"], "floor2": true["floor2_acc"]})
     blwn_err = floor_errors(full, true, prefix="true_")
     ctx.log("  BLWN: modes " + ", ".join(f"{m['freq_hz']:.3f} Hz ({100 * m['freq_error']:+.2f} %)" for m in modes)
             + f"; NRMSE floor 1 {100 * blwn_err['floor1_acc']['nrmse']:.1f} %, floor 2 "

@@ -163,7 +163,8 @@ class SosFilter:
         """Python text of one :meth:`step`, straight-line, the coefficients written as literals.
 
         The same arithmetic in the same order as :meth:`step` (so the same
-        result to the last bit), for :func:`rths_runtime.dsp.unroll.unroll`.
+        result to the last bit), for :func:`rths_runtime.dsp.unroll.unroll`;
+        the states are read once into locals (one unpacking, cheaper than subscripts).
 
         Parameters
         ----------
@@ -182,15 +183,18 @@ class SosFilter:
         list of str
             Statements, one per line, without indentation.
         """
-        lines = []
+        old = [f"{prefix}s{i}" for i in range(2 * self.n_sections)]
+        new = [f"{prefix}n{i}" for i in range(2 * self.n_sections)]
+        lines = [f"{', '.join(old)}, = {state}"]
         i = 0
         for b0, b1, b2, a1, a2 in self._coef:
             out = f"{prefix}y{i // 2}"
-            lines += [f"{out} = {b0!r} * {x} + {state}[{i}]",
-                      f"{state}[{i}] = {b1!r} * {x} - {a1!r} * {out} + {state}[{i + 1}]",
-                      f"{state}[{i + 1}] = {b2!r} * {x} - {a2!r} * {out}"]
+            lines += [f"{out} = {b0!r} * {x} + {old[i]}",
+                      f"{new[i]} = {b1!r} * {x} - {a1!r} * {out} + {old[i + 1]}",
+                      f"{new[i + 1]} = {b2!r} * {x} - {a2!r} * {out}"]
             x = out
             i += 2
+        lines += [f"{state}[{i}] = {name}" for i, name in enumerate(new)]
         lines.append(f"{y} = {x}")
         return lines
 

@@ -53,7 +53,7 @@ class DiscreteModel:
     (:func:`row_value`).
     """
 
-    __slots__ = ("A", "B", "n", "m", "z", "u", "rows", "_zn", "_pairs")
+    __slots__ = ("A", "B", "n", "m", "z", "u", "rows", "_zn", "_pairs", "_terms")
 
     def __init__(self, numerical):
         self.A = tuple(tuple(float(v) for v in row) for row in numerical["A"])
@@ -67,6 +67,9 @@ class DiscreteModel:
                      for name, r in numerical["outputs"].items()}
         self._zn = [0.0] * self.n
         self._pairs = tuple(zip(self.A, self.B))
+        # the products advance computes: the nonzero coefficients only (a cascade's A is mostly zeros)
+        self._terms = tuple((tuple((j, a) for j, a in enumerate(a_row) if a != 0.0),
+                             tuple((j, b) for j, b in enumerate(b_row) if b != 0.0)) for a_row, b_row in self._pairs)
 
     def reset(self):
         """Zero the state and the held input."""
@@ -76,7 +79,7 @@ class DiscreteModel:
             self.u[j] = 0.0
 
     def advance(self, *u):
-        """``z <- A z + B u``, the state list updated in place.
+        """``z <- A z + B u``, the state list updated in place (the products with a zero coefficient skipped).
 
         Parameters
         ----------
@@ -87,11 +90,11 @@ class DiscreteModel:
         if u:
             self.u[:] = u
         z, zn, u = self.z, self._zn, self.u
-        for i, (a_row, b_row) in enumerate(self._pairs):
+        for i, (a_terms, b_terms) in enumerate(self._terms):
             acc = 0.0
-            for j, a in enumerate(a_row):
+            for j, a in a_terms:
                 acc += a * z[j]
-            for j, b in enumerate(b_row):
+            for j, b in b_terms:
                 acc += b * u[j]
             zn[i] = acc
         z[:] = zn
@@ -135,10 +138,11 @@ class DiscreteModel:
 
         The same arithmetic in the same order as :meth:`advance` (to the sign
         of a zero), for :func:`rths_runtime.dsp.unroll.unroll`.  The text reads
-        the state from the local ``<prefix>z`` (bound to :attr:`z`) and leaves
-        the new state both in that list and in the locals ``<prefix>n0``...,
-        and the inputs in ``<prefix>u0``... (also stored in :attr:`u`, through
-        the local ``<prefix>ul``).
+        the state once from the local ``<prefix>z`` (bound to :attr:`z`) into
+        the locals ``<prefix>z0``... (one unpacking, cheaper than subscripts),
+        and leaves the new state both in that list and in the locals
+        ``<prefix>n0``..., and the inputs in ``<prefix>u0``... (also stored in
+        :attr:`u`, through the local ``<prefix>ul``).
 
         Parameters
         ----------
@@ -159,9 +163,11 @@ class DiscreteModel:
             raise TestError(f"advance needs {self.m} inputs, got {len(inputs)}")
         u_names = [f"{prefix}u{j}" for j in range(self.m)]
         z_names = [f"{prefix}n{i}" for i in range(self.n)]
+        old = [f"{prefix}z{j}" for j in range(self.n)]
         lines = [f"{name} = {expr}" for name, expr in zip(u_names, inputs)]
+        lines.append(f"{', '.join(old)}, = {prefix}z")
         for i, (a_row, b_row) in enumerate(self._pairs):
-            terms = [f"{a!r} * {prefix}z[{j}]" for j, a in enumerate(a_row)]
+            terms = [f"{a!r} * {old[j]}" for j, a in enumerate(a_row)]
             terms += [f"{b!r} * {u_names[j]}" for j, b in enumerate(b_row)]
             lines.append(f"{z_names[i]} = {' + '.join(terms)}")
         lines += [f"{prefix}z[{i}] = {name}" for i, name in enumerate(z_names)]

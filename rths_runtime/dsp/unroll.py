@@ -17,16 +17,26 @@ the named constants ``self.<name>`` as their values, and compiles the result.
 The generated text is returned so it can be read, printed and tested against
 the readable method; the blocks keep their state in their own lists, so both
 forms leave the blocks in the same state.  Python pays per name lookup and
-per loop iteration, not per multiply-add: the straight-line form costs about
-a fifth of the readable one (``benchmarks/bench_realization.py``).  Only
+per loop iteration, not per multiply-add: the straight-line form costs under
+a quarter of the readable one (``benchmarks/bench_realization.py``).  Only
 numbers reach the text from a bundle (their ``repr``, checked finite on
 load): the names and the structure are those of the method's own source.
 
 What can be unrolled: top-level statements ``NAME = self.F.step(EXPR)``
 (``F`` a filter) and ``self.M.advance(EXPR, ...)`` (``M`` a model), and
-``self.M.output("ROW")`` anywhere in a top-level expression; any other use of
-a block is refused, so the generated code never falls back on the blocks'
-methods.
+``self.M.output("ROW")`` anywhere in a top-level expression, also inside an
+``if`` whose test the constants decide; any other use of a block is refused,
+so the generated code never falls back on the blocks' methods.
+
+The text is then simplified where the constants decide it (:class:`_Fold`):
+an ``if`` or ``x if C else y`` whose test is a constant keeps only the branch
+taken, so a feature the bundle leaves off costs nothing; a product with a
+literal ``1.0`` is its other factor, a term that is a product with a literal
+``0.0`` (a zero coefficient) is left out, and operations on two literals are
+done once.  For the floats a step computes with this is the same value, to
+the sign of a zero (``0.0 * x`` is not ``0.0`` for an infinite ``x``, whose
+sample is lost either way).  The blocks the simplified text no longer reads
+are not bound.
 """
 
 from __future__ import annotations
@@ -84,6 +94,64 @@ class _Expressions(ast.NodeTransformer):
         return node
 
 
+def _number(node):
+    """The float a literal node holds, else None (``-c`` is one once :class:`_Fold` has visited it)."""
+    if isinstance(node, ast.Constant) and type(node.value) is float:
+        return node.value
+    return None
+
+
+class _Fold(ast.NodeTransformer):
+    """Simplify a statement where literals decide it (the module's docstring says what and how exactly)."""
+
+    def visit_UnaryOp(self, node):
+        self.generic_visit(node)
+        if isinstance(node.op, ast.USub) and _number(node.operand) is not None:
+            return ast.copy_location(ast.Constant(-node.operand.value), node)
+        if isinstance(node.op, ast.Not) and isinstance(node.operand, ast.Constant):
+            return ast.copy_location(ast.Constant(not node.operand.value), node)
+        return node
+
+    def visit_IfExp(self, node):
+        self.generic_visit(node)
+        if isinstance(node.test, ast.Constant):
+            return node.body if node.test.value else node.orelse
+        return node
+
+    def visit_BinOp(self, node):
+        self.generic_visit(node)
+        a, b = _number(node.left), _number(node.right)
+        op = type(node.op)
+        if a is not None and b is not None and op in _ARITHMETIC and not (op is ast.Div and b == 0.0):
+            return ast.copy_location(ast.Constant(_ARITHMETIC[op](a, b)), node)
+        if op is ast.Mult:
+            if (a == 0.0 and _pure(node.right)) or (b == 0.0 and _pure(node.left)):
+                return ast.copy_location(ast.Constant(0.0), node)
+            if a == 1.0:
+                return node.right
+            if b == 1.0:
+                return node.left
+        if op is ast.Div and b == 1.0:
+            return node.left
+        if op in (ast.Add, ast.Sub) and b == 0.0:
+            return node.left
+        if op is ast.Add and a == 0.0:
+            return node.right
+        if op is ast.Sub and a == 0.0:
+            return ast.copy_location(ast.UnaryOp(ast.USub(), node.right), node)
+        return node
+
+
+def _pure(node):
+    """True when evaluating ``node`` has no effect but its value (no call, no assignment expression)."""
+    effects = (ast.Call, ast.NamedExpr, ast.Await, ast.Yield, ast.YieldFrom)
+    return not any(isinstance(n, effects) for n in ast.walk(node))
+
+
+_ARITHMETIC = {ast.Add: lambda a, b: a + b, ast.Sub: lambda a, b: a - b, ast.Mult: lambda a, b: a * b,
+               ast.Div: lambda a, b: a / b}
+
+
 class _Unroller:
     def __init__(self, blocks, constants):
         self.blocks = dict(blocks)
@@ -110,7 +178,20 @@ class _Unroller:
         return [f"_{name}_z[{i}]" for i in range(model.n)], [f"_{name}_ul[{j}]" for j in range(model.m)]
 
     def statement(self, stmt):
-        """The statements that replace ``stmt``."""
+        """The statements that replace ``stmt``, simplified (:class:`_Fold`)."""
+        if isinstance(stmt, ast.If):
+            test = _Fold().visit(_Expressions(self).visit(stmt.test))
+            if isinstance(test, ast.Constant):  # decided by the constants: the branch taken only
+                return [s for branch in (stmt.body if test.value else stmt.orelse) for s in self.statement(branch)]
+        out = []
+        for s in self._statement(stmt):
+            s = _Fold().visit(s)
+            if not (isinstance(s, ast.Assign) and len(s.targets) == 1 and isinstance(s.targets[0], ast.Name)
+                    and isinstance(s.value, ast.Name) and s.targets[0].id == s.value.id):  # x = x
+                out.append(s)
+        return out
+
+    def _statement(self, stmt):
         value = stmt.value if isinstance(stmt, (ast.Assign, ast.Expr)) else None
         call = _block_call(value, self.blocks) if value is not None else None
         if call is not None:
@@ -182,8 +263,9 @@ def unroll(function, blocks, constants=None):
     if any(u._uses_blocks(stmt) for stmt in body):
         raise UnrollError(f"{function.__qualname__}: a block is used in a form that is not inlined")
     summary = (doc or "").strip().splitlines()[0] if doc else function.__qualname__
-    fdef.body = ([ast.Expr(ast.Constant(f"{summary} (unrolled from {function.__qualname__})"))]
-                 + ast.parse("\n".join(u.prologue)).body + body)
+    read = {n.id for stmt in body for n in ast.walk(stmt) if isinstance(n, ast.Name)}
+    prologue = [s for s in ast.parse("\n".join(u.prologue)).body if s.targets[0].id in read]  # blocks still read
+    fdef.body = ([ast.Expr(ast.Constant(f"{summary} (unrolled from {function.__qualname__})"))] + prologue + body)
     source = ast.unparse(ast.fix_missing_locations(tree)) + "\n"
     filename = f"<unrolled {function.__module__}.{function.__qualname__} at {id(blocks):#x}>"
     linecache.cache[filename] = (len(source), None, source.splitlines(True), filename)  # readable tracebacks

@@ -29,7 +29,7 @@ import sys
 from rths_runtime.bundle import load_bundle
 from rths_runtime.errors import RigError
 from rths_runtime.loops.command import CommandError
-from rths_runtime.loops.playback import PlaybackStep
+from rths_runtime.loops.playback import _TrackingError
 from rths_runtime.loops.playcheck import check_loop_rate
 from rths_runtime.loops.runner import run_loop
 
@@ -54,7 +54,7 @@ def is_actuator_spec(spec):
     return isinstance(spec, str) and spec.split(":")[1:2] == ["hydraulic"]
 
 
-class ActuatorStep:
+class ActuatorStep(_TrackingError):
     """Desired displacement through the feed-forward, plus the feedback on the tracking error (per sample).
 
     Parameters
@@ -81,9 +81,7 @@ class ActuatorStep:
         self.channels = (("act_desired", "desired", "m"),) if feedforward or feedback else ()
         self._ff = feedforward.step if feedforward is not None else None
         self._fb = feedback.step if feedback is not None else None
-        self._peak = 0.0
-        self._last = 0.0
-        self._k = -1
+        super().__init__()
 
     def sample(self, k, s):
         """The command of sample ``k`` (a one-tuple: the rig's ``write`` argument).
@@ -99,19 +97,14 @@ class ActuatorStep:
         -------
         tuple of float
         """
-        if self._last > self._peak:
-            self._peak = self._last
         r = self.cmd[k]
         self.desired = r
         e = r - s.act_pos
-        self._last = abs(e)
-        self._k = k
+        self._track(k, abs(e))
         u = r if self._ff is None else self._ff(r)
         if self._fb is not None:
             u += self._fb(e)
         return (u,)
-
-    summary = PlaybackStep.summary  # ``max_tracking_error`` (m) over the samples written, the same bookkeeping
 
 
 def load_actuator_compensator(path, fs):

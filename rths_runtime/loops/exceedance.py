@@ -26,6 +26,7 @@ import math
 __all__ = ["expected_crossings", "level_with_probability", "largest_scale_with_probability", "run_peak_factor"]
 
 _SQRT2PI = math.sqrt(2.0 * math.pi)
+_SQRT2 = math.sqrt(2.0)
 
 
 def _psi(x):
@@ -33,7 +34,7 @@ def _psi(x):
     return math.exp(-0.5 * x * x) / _SQRT2PI - x * 0.5 * math.erfc(x / math.sqrt(2.0))
 
 
-def expected_crossings(path, dt, level, sigma, sigma_dot):
+def expected_crossings(path, dt, level, sigma, sigma_dot, stop=math.inf):
     """Expected crossings of ``+/- level`` by ``path + n`` (``n`` Gaussian, stationary).
 
     Parameters
@@ -46,25 +47,76 @@ def expected_crossings(path, dt, level, sigma, sigma_dot):
         The limit ``L`` (> 0), same unit as ``path``.
     sigma, sigma_dot : float
         rms of the wander and of its rate (per s).
+    stop : float
+        Return as soon as the partial count exceeds it (the count only grows: a verdict ``E[N] > stop``
+        needs no more terms); by default the whole count.
 
     Returns
     -------
     float
         ``E[N]`` over both barriers (an upper bound on the probability of
-        reaching ``L``); ``inf`` where ``|P|`` itself reaches it.
+        reaching ``L``); ``inf`` where ``|P|`` itself reaches it; a partial
+        count above ``stop`` when it stops early.
     """
     if sigma <= 0.0:
         return math.inf if max((abs(p) for p in path), default=0.0) >= level else 0.0
+    exp, erfc = math.exp, math.erfc
     total = 0.0
     prev = None
+    far = 9.0 * sigma  # beyond 9 sigma: below 1e-17 of the density, nothing the sum can notice
+    norm = _SQRT2PI * sigma
     for p in path:
         if abs(p) >= level:
             return math.inf
         if prev is not None:
+            # _psi inlined, the same operations in the same order: each term is the same float
             rate = (p - prev) / dt
-            for b, db in ((level - p, -rate), (level + p, rate)):
-                total += sigma_dot * _psi(db / sigma_dot) * math.exp(-0.5 * (b / sigma) ** 2) / (_SQRT2PI * sigma)
+            b = level - p
+            if b <= far:
+                x = -rate / sigma_dot
+                total += (sigma_dot * (exp(-0.5 * x * x) / _SQRT2PI - x * 0.5 * erfc(x / _SQRT2))
+                          * exp(-0.5 * (b / sigma) ** 2) / norm)
+            b = level + p
+            if b <= far:
+                x = rate / sigma_dot
+                total += (sigma_dot * (exp(-0.5 * x * x) / _SQRT2PI - x * 0.5 * erfc(x / _SQRT2))
+                          * exp(-0.5 * (b / sigma) ** 2) / norm)
+            if total * dt > stop:
+                return total * dt
         prev = p
+    return total * dt
+
+
+def _rate_weights(path, dt, sigma_dot):
+    """``(p, w_up, w_down)`` of each value after the first: the factors of :func:`expected_crossings`'s
+    terms that do not depend on the level (``sigma_dot psi(-/+ rate / sigma_dot)``)."""
+    out = []
+    prev = None
+    for p in path:
+        if prev is not None:
+            rate = (p - prev) / dt
+            out.append((p, sigma_dot * _psi(-rate / sigma_dot), sigma_dot * _psi(rate / sigma_dot)))
+        prev = p
+    return out
+
+
+def _crossings_at(weights, peak, dt, level, sigma, stop):
+    """:func:`expected_crossings` from :func:`_rate_weights` (the same terms, summed in the same order)."""
+    if peak >= level:
+        return math.inf
+    exp = math.exp
+    total = 0.0
+    far = 9.0 * sigma
+    norm = _SQRT2PI * sigma
+    for p, w_up, w_down in weights:
+        b = level - p
+        if b <= far:
+            total += w_up * exp(-0.5 * (b / sigma) ** 2) / norm
+        b = level + p
+        if b <= far:
+            total += w_down * exp(-0.5 * (b / sigma) ** 2) / norm
+        if total * dt > stop:
+            return total * dt
     return total * dt
 
 
@@ -85,12 +137,22 @@ def level_with_probability(path, dt, sigma, sigma_dot, probability, tol=1e-4):
     float
     """
     lo = max((abs(p) for p in path), default=0.0)
+    if sigma <= 0.0 and lo <= 0.0:  # no wander, no path: nothing is reached (the bisection would not end)
+        return 0.0
     hi = lo + 12.0 * sigma + 1e-12
-    while expected_crossings(path, dt, hi, sigma, sigma_dot) > probability:
+    if sigma > 0.0:  # the rates' factors once: each bisection step only moves the barriers
+        weights = _rate_weights(path, dt, sigma_dot)
+
+        def above(level):
+            return _crossings_at(weights, lo, dt, level, sigma, probability) > probability
+    else:
+        def above(level):
+            return expected_crossings(path, dt, level, sigma, sigma_dot) > probability
+    while above(hi):
         hi = lo + 2.0 * (hi - lo)
     while hi - lo > tol * hi:
         mid = 0.5 * (lo + hi)
-        if expected_crossings(path, dt, mid, sigma, sigma_dot) > probability:
+        if above(mid):
             lo = mid
         else:
             hi = mid

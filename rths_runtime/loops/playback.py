@@ -173,7 +173,46 @@ def _validate_command(table_cmd, name="table_cmd"):
     return cmd
 
 
-class PlaybackStep:
+class _TrackingError:
+    """The ``max_tracking_error`` bookkeeping of a playback step (the base of :class:`PlaybackStep` and the actuator's).
+
+    A step computes sample ``k``'s command before the rig writes it, and a run
+    can stop in between: :meth:`_track` takes each sample's error and counts
+    the one before (written by then); :meth:`summary` counts the last one only
+    when it was written.
+    """
+
+    def __init__(self):
+        self._peak = 0.0  # over the samples before the last one computed
+        self._last = 0.0  # the last one's error, counted once it is written
+        self._k = -1
+
+    def _track(self, k, error):
+        """Sample ``k``'s tracking ``error`` (m, >= 0); the previous sample's counts from now on."""
+        if self._last > self._peak:
+            self._peak = self._last
+        self._last = error
+        self._k = k
+
+    def summary(self, samples):
+        """``max_tracking_error`` (m) over the first ``samples`` samples (those written).
+
+        Parameters
+        ----------
+        samples : int
+            Samples completed.
+
+        Returns
+        -------
+        dict
+        """
+        peak = self._peak
+        if samples > self._k >= 0 and self._last > peak:
+            peak = self._last
+        return {"max_tracking_error": peak}
+
+
+class PlaybackStep(_TrackingError):
     """Open-loop playback as a loop step of :func:`~rths_runtime.loops.runner.run_loop`.
 
     Parameters
@@ -207,9 +246,7 @@ class PlaybackStep:
         self.cart = cart
         self.cart_ff = cart_ff
         self._floor_acc = attrgetter(f"floor{cart}_acc")
-        self._peak = 0.0  # over the samples before the last one computed
-        self._last = 0.0  # the last one's error, counted once it is written
-        self._k = -1
+        super().__init__()
 
     def sample(self, k, s):
         """Table (and cart) references of sample ``k``; see the module docstring of the runner.
@@ -226,35 +263,15 @@ class PlaybackStep:
         tuple
             Arguments of :meth:`~rths_runtime.rig.Rig.write`.
         """
-        if self._last > self._peak:
-            self._peak = self._last
         ref = self.cmd[k]
         if self.table_filter is not None:
             ref = self.table_filter.step(ref)
-        self._last = abs(ref - s.table_pos)
-        self._k = k
+        self._track(k, abs(ref - s.table_pos))
         if self.cart_cmd is None:
             return (ref,)
         c = self.cart_cmd[k]
         ff = self.cart_ff.step(c, self._floor_acc(s)) if self.cart_ff is not None else 0.0
         return (ref, c, 0.0, ff, 0.0) if self.cart == 1 else (ref, 0.0, c, 0.0, ff)
-
-    def summary(self, samples):
-        """``max_tracking_error`` (m) over the first ``samples`` samples (those written).
-
-        Parameters
-        ----------
-        samples : int
-            Samples completed.
-
-        Returns
-        -------
-        dict
-        """
-        peak = self._peak
-        if samples > self._k >= 0 and self._last > peak:
-            peak = self._last
-        return {"max_tracking_error": peak}
 
 
 def run_playback(rig, table_cmd, recorder=None, status=None, raise_on_trip=False, cart_cmd=None, cart=1,

@@ -13,36 +13,43 @@ will need) and the checks that refuse a motion before anything moves
 The whole-test preflight is never optimistic by construction: every limited
 quantity (table stroke, velocity and acceleration of the table command, the
 measured table and floor accelerations, and in Realization 2 the cart's
-stroke and voltage) is predicted as ``(1 + r) P + B``: ``P`` the peak of the
-loop's own computation on the identified reference response (the runtime's
-step run offline), ``r`` the relative spreads the identification reports
-(sensor gain, drive parameters, the response itself) and ``B`` the part that
-does not scale with the motion: the accelerometer bias left after the
-settle (``CONFIDENCE`` standard deviations of the settle's average) through
-the loop, and the Coulomb-friction mismatch.  A motion is accepted when each
-prediction stays below ``1 - PREFLIGHT_MARGIN`` of its limit; because ``P``
-is linear in the motion, the largest scale that passes follows exactly.
-The numbers the identification reports are the bundle's ``uncertainty``
-object (``docs/rths-loops.md``); what it lacks takes the stated defaults of
-:data:`UNCERTAINTY_DEFAULTS`, and the printed table says which.
+stroke and voltage) is predicted from the loop's own computation on the
+identified reference response (the runtime's step run offline), with the
+relative spreads the identification reports (sensor gain, drive parameters,
+the response itself) and the parts that do not scale with the motion: the
+accelerometer's noise and the bias left after the settle (``CONFIDENCE``
+standard deviations), and the Coulomb-friction mismatch.  A motion is
+accepted when each prediction stays below ``1 - PREFLIGHT_MARGIN`` of its
+limit.  The table and floor rows are ``(1 + r) P + B``, linear in the
+motion, so their largest passing scale is closed-form; the cart's rows
+(:mod:`~rths_runtime.loops.cartcheck`: the worst of the corner runs of the
+drive's and the friction's errors, each with the wander's crossings around
+it) are not, because friction saturates once the cart moves, and are solved
+for their largest passing scale by bisection to :data:`SCALE_RTOL`.
+:attr:`Preflight.max_scale` is the largest scale of the motion that passes:
+the preflight of ``max_scale`` times the motion accepts, and of ``(1 +
+SCALE_RTOL) max_scale`` times it refuses.  The numbers the identification
+reports are the bundle's ``uncertainty`` object (``docs/rths-loops.md``);
+what it lacks takes the stated defaults of :data:`UNCERTAINTY_DEFAULTS`, and
+the printed table says which.
 """
 
 from __future__ import annotations
 
 import math
+import types
 
 from rths_runtime import rig as _rig
-from rths_runtime.dsp.statespace import DiscreteModel, row_value
-from rths_runtime.dsp.sos import SosFilter
+from rths_runtime.dsp.statespace import DiscreteModel
+from rths_runtime.dsp.unroll import UnrollError, unroll
 from rths_runtime.errors import TestError
 
-from .exceedance import largest_scale_with_probability, level_with_probability, run_peak_factor
-
-from .realization2 import Realization2Step
+from .cartcheck import SCALE_RTOL, CartCheck, scaled_row
+from .exceedance import run_peak_factor
 
 __all__ = ["ground_from_displacement", "playback_command", "check_feasible", "simulate_reference",
            "check_test_feasible", "preflight", "Preflight", "run_peak_factor", "PREFLIGHT_MARGIN", "CONFIDENCE",
-           "UNCERTAINTY_DEFAULTS", "R2_SETTLE", "TABLE_ACC_SPREAD"]
+           "UNCERTAINTY_DEFAULTS", "R2_SETTLE", "TABLE_ACC_SPREAD", "SCALE_RTOL"]
 
 #: Every predicted peak must stay below ``1 - PREFLIGHT_MARGIN`` of its limit.
 PREFLIGHT_MARGIN = 0.1
@@ -185,6 +192,49 @@ def check_feasible(xg, fs, limits=None, stroke_margin=0.005):
     return peaks
 
 
+class _ReferenceStep:
+    """One sample of the reference structure and, in Realization 2, of the cart's drift filter.
+
+    Written once, for a reader, with the blocks' methods; what runs is the straight-line form
+    :func:`rths_runtime.dsp.unroll.unroll` generates from it (the same arithmetic, a fraction of the cost).
+    """
+
+    def __init__(self, bundle):
+        self.model = DiscreteModel(bundle.document["numerical"]["reference"])
+        blocks, constants = {"model": self.model}, {}
+        for name in (("x", "v") if bundle.realization == 1 else ("u", "w", "a1", "Vs")):
+            self.model.row(name)  # a missing row is refused here, before the run
+        if bundle.realization == 2:
+            self.drift = DiscreteModel(bundle.cart["drift"])
+            self.drift.row("x")
+            blocks["drift"] = self.drift
+            constants = {"dm": float(bundle.parameters["dm"]), "m_amd": float(bundle.parameters["m_amd"])}
+        method = _ReferenceStep.step1 if bundle.realization == 1 else _ReferenceStep.step2
+        for name, value in constants.items():
+            setattr(self, name, value)
+        self.step = types.MethodType(method, self)
+        if self.model.m == 1:
+            try:
+                self.step = types.MethodType(unroll(method, blocks, constants)[0], self)
+            except (OSError, UnrollError):  # no source to read: the readable step, the same results
+                pass
+
+    def step1(self, a):
+        """Realization 1: ``x``, ``v`` after a sample of ground acceleration ``a`` (m/s^2)."""
+        self.model.advance(a)
+        return self.model.output("x"), self.model.output("v")
+
+    def step2(self, a):
+        """Realization 2: ``u``, ``w``, ``a1``, ``Vs`` and the cart's ``x`` after a sample ``a`` (m/s^2)."""
+        self.model.advance(a)
+        a1 = self.model.output("a1")
+        vs = self.model.output("Vs")
+        u = self.model.output("u")
+        w = self.model.output("w")
+        self.drift.advance((vs + self.dm * a1) / self.m_amd)
+        return u, w, a1, vs, self.drift.output("x")
+
+
 def simulate_reference(bundle, ag):
     """The reference structure's response to the ground motion (offline, before the loop).
 
@@ -204,19 +254,10 @@ def simulate_reference(bundle, ag):
         ``energy`` of the numerical top story (J) and ``cart`` (the cart's
         relative position the test will command, m, with the bundle's washout).
     """
-    ref = bundle.document["numerical"]["reference"]
-    model = DiscreteModel(ref)
-    names = ("x", "v") if bundle.realization == 1 else ("u", "w", "a1", "Vs")
-    rows = [model.row(n) for n in names]
-    out = {n: [0.0] * len(ag) for n in names}
-    cols = [out[n] for n in names]
-    u = model.u
-    for k, a in enumerate(ag):
-        u[0] = a
-        model.advance()
-        z = model.z
-        for (c, d), col in zip(rows, cols):
-            col[k] = row_value(c, z, d, u)
+    names = ("x", "v") if bundle.realization == 1 else ("u", "w", "a1", "Vs", "cart")
+    step = _ReferenceStep(bundle).step
+    cols = list(zip(*(step(a) for a in ag))) if len(ag) else [()] * len(names)
+    out = {n: list(c) for n, c in zip(names, cols)}
     st = bundle.document["numerical"]["stories"]
     if bundle.realization == 1:
         m, kk = st["masses"][0], st["stiffness"][0]
@@ -224,18 +265,8 @@ def simulate_reference(bundle, ag):
         return out
     m, kk = st["masses"][1], st["stiffness"][1]
     out["energy"] = [0.5 * (kk * x * x + m * v * v) for x, v in zip(out["u"], out["w"])]
-    p = bundle.parameters
-    drift = DiscreteModel(bundle.cart["drift"])
-    cx, dx = drift.row("x")
-    cart = [0.0] * len(ag)
-    du = drift.u
-    for k, (vs, a1) in enumerate(zip(out["Vs"], out["a1"])):
-        du[0] = (vs + p["dm"] * a1) / p["m_amd"]
-        drift.advance()
-        cart[k] = row_value(cx, drift.z, dx, du)
-    out["cart"] = cart
+    out["cart"] = out.pop("cart")  # the keys in the order they always had
     return out
-
 
 
 class Preflight:
@@ -248,14 +279,17 @@ class Preflight:
         the loop's computation on the reference response), ``spread``
         (relative, ``r``), ``fixed`` (the part that does not scale, ``B``),
         ``predicted`` (``(1 + r) nominal + fixed``), ``limit``, ``allowed``
-        (``(1 - margin) limit``) and ``max_scale`` (the factor on this
-        motion at which ``predicted`` reaches ``allowed``).
+        (``(1 - margin) limit``), ``passes`` (the row's verdict on this
+        motion) and ``max_scale`` (the largest factor on this motion at
+        which the row passes, to :data:`SCALE_RTOL`); the cart stroke adds
+        ``wander_rms`` (m) and ``corner`` (the worst corner run).
     max_scale : float
-        The smallest ``max_scale`` of the rows (inf when nothing moves).
+        The smallest ``max_scale`` of the rows (inf when nothing moves): the
+        largest scale of this motion that the preflight accepts.
     binding : str
         The row that sets it.
     accepted : bool
-        ``max_scale >= 1``.
+        Every row passes (then ``max_scale >= 1``).
     margin, confidence : float
         :data:`PREFLIGHT_MARGIN` and :data:`CONFIDENCE` used.
     uncertainty : dict
@@ -277,7 +311,7 @@ class Preflight:
         worst = min(rows, key=lambda r: r["max_scale"])
         self.max_scale = worst["max_scale"]
         self.binding = worst["name"]
-        self.accepted = self.max_scale >= 1.0
+        self.accepted = all(r["passes"] for r in rows)
 
     def row(self, name):
         """The row of quantity ``name`` (KeyError when absent)."""
@@ -308,8 +342,8 @@ class Preflight:
             lines.append(f"  stated, not identified: {', '.join(assumed)} (rths_runtime.loops.preflight."
                          f"UNCERTAINTY_DEFAULTS)")
         verdict = "accepted" if self.accepted else "REFUSED"
-        lines.append(f"  {verdict}: the largest scale that passes is {self.max_scale:.3g} times this motion "
-                     f"(binding: {self.binding})")
+        lines.append(f"  {verdict}: the largest scale that passes is {self.max_scale:.4g} times this motion "
+                     f"(binding: {self.binding}; to {100 * SCALE_RTOL:g} %)")
         return "\n".join(lines)
 
     def message(self):
@@ -339,58 +373,22 @@ def _uncertainty(bundle):
 
 
 def _peak(seq):
-    return max((abs(v) for v in seq), default=0.0)
+    return max(map(abs, seq), default=0.0)
 
 
 def _row(name, unit, nominal, spread, fixed, limit, margin):
+    """A row linear in the motion, ``(1 + spread) s nominal + fixed``: its largest scale in closed form."""
     allowed = (1.0 - margin) * limit
     scaled = (1.0 + spread) * nominal
     if allowed <= fixed:
         max_scale = 0.0
     elif scaled <= 0.0:
         max_scale = math.inf
-    else:
-        max_scale = (allowed - fixed) / scaled
+    else:  # a hair below the exact root: the same motion scaled by it is computed with other roundings
+        max_scale = (allowed - fixed) / scaled * (1.0 - 1e-9)
     return {"name": name, "unit": unit, "nominal": nominal, "spread": spread, "fixed": fixed,
-            "predicted": scaled + fixed, "limit": limit, "allowed": allowed, "max_scale": max_scale}
-
-
-def _second_order(m, c, k, force, fs):
-    """Response ``e`` and ``e'`` of ``m e'' + c e' + k e = force`` (one force per sample, held over it).
-
-    Semi-implicit Euler on four sub-steps a sample: the cart loop's poles are a few Hz at most, far below
-    the 4 kHz sub-step rate.
-    """
-    sub = 4
-    h = 1.0 / (fs * sub)
-    e = v = 0.0
-    out_e, out_v = [0.0] * len(force), [0.0] * len(force)
-    for i, f in enumerate(force):
-        for _ in range(sub):
-            v += h * (f - c * v - k * e) / m
-            e += h * v
-        out_e[i] = e
-        out_v[i] = v
-    return out_e, out_v
-
-
-def _r2_loop(bundle, a1):
-    """The Realization 2 step run offline on a floor-1 acceleration: cart reference, velocity, force, volts.
-
-    The cart is taken to follow its reference and to apply the force the step expects (the force loop's
-    correction then stays at zero): what is left of a real cart is the drive's error, bounded apart.
-    """
-    step = Realization2Step(bundle)
-    n = len(a1)
-    x, v, force, volts = [0.0] * n, [0.0] * n, [0.0] * n, [0.0] * n
-    m = float(bundle.parameters["m_amd"])
-    x_prev = v_prev = a_prev = 0.0
-    for k, a in enumerate(a1):
-        step.step(a, v_prev, x_prev, a_prev)
-        x_prev, v_prev = step.x_ref, step.v_rel
-        a_prev = getattr(step, "f_expected", step.force) / m
-        x[k], v[k], force[k], volts[k] = step.x_ref, step.v_rel, step.force, step.volts
-    return x, v, force, volts
+            "predicted": scaled + fixed, "limit": limit, "allowed": allowed, "passes": scaled + fixed <= allowed,
+            "max_scale": max_scale}
 
 
 def preflight(bundle, xg, limits=None, settle=None, margin=PREFLIGHT_MARGIN, confidence=CONFIDENCE):
@@ -458,93 +456,16 @@ def preflight(bundle, xg, limits=None, settle=None, margin=PREFLIGHT_MARGIN, con
             _row("table_velocity", "m/s", _peak(vel), table_spread, 0.0, lim.table_ref_vel, margin),
             _row("table_acceleration", "m/s^2", _peak(acc), table_spread, 0.0, lim.table_ref_acc, margin),
             _row("table_acc", "m/s^2", _peak(ag), TABLE_ACC_SPREAD, noise_peak, lim.table_acc, margin)]
-    if r == 1:
-        # floor 2 is measured: the reference's absolute top-floor acceleration is not a row; floor 1 is numerical
-        pass
+    # Realization 1: floor 2 is measured, floor 1 numerical: the reference's top-floor acceleration is not a row
     if r == 2:
         rows.append(_row("floor1_acc", "m/s^2", _peak(ref["a1"]), resp, noise_peak, lim.floor_acc, margin))
-        rows += _r2_rows(bundle, ref, unc, lim, settle, margin, confidence)
+        cart_stroke = min(float(bundle.limits.get("cart_stroke", lim.cart_stroke)), lim.cart_stroke)
+        cart = CartCheck(bundle, ref["a1"], unc, cart_stroke, lim.cart_voltage, settle, confidence)
+        rows.append(scaled_row("cart_stroke", "m", cart.stroke_row, cart_stroke, margin, cart.stroke_passes,
+                               cart.stroke_estimate, cart.stroke_distance))
+        rows.append(scaled_row("cart_voltage", "V", cart.voltage_row, lim.cart_voltage, margin,
+                               distance=cart.voltage_distance))
     return Preflight(rows, margin, confidence, unc, ref, float(settle))
-
-
-def _r2_rows(bundle, ref, unc, lim, settle, margin, confidence):
-    """Cart stroke and voltage of Realization 2: the loop on the reference, the drive's error, the bias."""
-    fs = bundle.fs
-    cart = bundle.cart
-    m = float(bundle.parameters["m_amd"])
-    alpha, beta, coulomb = float(cart["force_per_volt"]), float(cart["damping"]), float(cart["coulomb"])
-    kp, kd = float(cart["cart_kp"]), float(cart["cart_kd"])
-    x, v, _, volts = _r2_loop(bundle, ref["a1"])
-    # the drive's error force (alpha/alpha_hat - 1) alpha_hat V_ff + (beta_hat - beta) v, through the cart loop
-    ff = [alpha * u for u in volts]
-    e_a, ev_a = _second_order(m, beta + alpha * kd, alpha * kp, ff, fs)
-    e_b, ev_b = _second_order(m, beta + alpha * kd, alpha * kp, v, fs)
-    # the friction mismatch: drive_coulomb * F_c against the motion's sign pattern (it does not scale)
-    vs = float(cart.get("v_smooth") or 1e-3)
-    e_c, ev_c = _second_order(m, beta + alpha * kd, alpha * kp,
-                              [unc["drive_coulomb"] * coulomb * math.tanh(w / vs) for w in v], fs)
-    drive = unc["drive_alpha"] * _peak(e_a) + unc["drive_beta"] * beta * _peak(e_b)
-    drive_v = unc["drive_alpha"] * _peak(ev_a) + unc["drive_beta"] * beta * _peak(ev_b)
-    # the accelerometer's noise: the bias left after the settle (sigma_n / sqrt(settle fs), a step through the
-    # loop's computation) and the run's own noise (white, sigma_n per sample, through the loop's impulse
-    # response); the loop's washout turns both into a slow wander of the cart, independent of the motion
-    n = len(x)
-    sigma_n = unc["accel_noise"]
-    sigma_b = sigma_n / math.sqrt(max(1.0, settle * fs))
-    xb, vb, fb, _ = _r2_loop(bundle, [1.0] * n)
-    xi, vi, fi, _ = _r2_loop(bundle, [fs / fs] + [0.0] * (n - 1))
-    vb_lin = [(f + beta * w) / alpha for f, w in zip(fb, vb)]
-    vi_lin = [(f + beta * w) / alpha for f, w in zip(fi, vi)]
-    k_v = run_peak_factor(vi_lin, fs, n / fs, confidence)
-    bias_v = k_v * math.hypot(sigma_b * _peak(vb_lin), sigma_n * math.sqrt(sum(h * h for h in vi_lin)))
-    cart_stroke = min(float(bundle.limits.get("cart_stroke", lim.cart_stroke)), lim.cart_stroke)
-    px = _peak(x)
-    fric_x, fric_v = _peak(e_c), _peak(ev_c)
-    rows = [_cart_stroke_row(x, xi, _peak(xb) * sigma_b, sigma_n, unc["response"] + unc["sensor_gain"], drive,
-                             fric_x, cart_stroke, fs, margin, confidence)]
-    lin = [u - coulomb * math.tanh(w / vs) / alpha for u, w in zip(volts, v)]
-    pv = _peak(lin)
-    pd = kp * drive + kd * drive_v
-    rows.append(_row("cart_voltage", "V", pv + pd, _share(unc["response"] + unc["sensor_gain"], pv, pd),
-                     coulomb / alpha + bias_v + kp * fric_x + kd * fric_v, lim.cart_voltage, margin))
-    return rows
-
-
-def _cart_stroke_row(x, xi, bias_rms, sigma_n, spread, drive, fric, stroke, fs, margin, confidence):
-    """The cart stroke: the loop's trajectory with its spreads, and the wander crossing the limit around it.
-
-    The wander (the run's noise through the loop, impulse response ``xi``, and the bias left after the settle,
-    ``bias_rms`` through the loop's step response) is Gaussian of rms ``hypot(bias_rms, sigma_n |xi|)``; the
-    trajectory ``(1 + spread) |x(t)| + drive`` (the drive's error bound at every sample) and the friction
-    bound ``fric``; the stroke is predicted as the level crossed with the probability of ``confidence``
-    standard deviations (:mod:`~rths_runtime.loops.exceedance`: crossings of the moving barrier, not the
-    wander's run extreme added to the motion's peak).  Values taken every ``fs / 250`` samples (the largest
-    in each stretch: the trajectory's content is below 10 Hz).
-    """
-    s0 = sum(h * h for h in xi)
-    s1 = sum((xi[k] - xi[k - 1]) ** 2 for k in range(1, len(xi))) * fs * fs
-    sigma = math.hypot(bias_rms, sigma_n * math.sqrt(s0))
-    sigma_dot = sigma * math.sqrt(s1 / s0) if s0 > 0 else 0.0
-    stride = max(1, int(fs / 250.0))
-    path = []
-    for i in range(0, len(x), stride):
-        v = max(x[i:i + stride], key=abs)
-        path.append((1.0 + spread) * v + math.copysign(drive, v))
-    dt = stride / fs
-    p = math.erfc(confidence / math.sqrt(2.0))
-    nominal = _peak(x) + drive
-    spread_all = _share(spread, _peak(x), drive)
-    level = level_with_probability(path, dt, sigma, sigma_dot, p) + fric
-    row = _row("cart_stroke", "m", nominal, spread_all, level - (1.0 + spread_all) * nominal, stroke, margin)
-    row["max_scale"] = largest_scale_with_probability(path, dt, row["allowed"], fric, sigma, sigma_dot, p)
-    row["wander_rms"] = sigma
-    return row
-
-
-def _share(spread, main, extra):
-    """The spread of ``main`` carried over ``main + extra`` (``extra`` already a bound)."""
-    total = main + extra
-    return spread * main / total if total > 0 else spread
 
 
 def check_test_feasible(bundle, xg, limits=None, settle=None):

@@ -13,7 +13,7 @@ only.
 of :mod:`rths_runtime.dsp`; what runs in the loop is the straight-line form
 :func:`rths_runtime.dsp.unroll.unroll` generates from that same method with
 the bundle's coefficients (``Realization2Step(bundle).source`` prints it),
-about a fifth of the plain step's cost, and equal to it sample by sample.
+under a quarter of the plain step's cost, and equal to it sample by sample.
 """
 
 from __future__ import annotations
@@ -181,15 +181,21 @@ class Realization2Step:
         a_rel = (vs + self.dm * a1m) / self.m_amd
         self.drift.advance(a_rel)
         x_plan = self.drift.output("x")
-        # where the cart is when the force of this plan has acted (the force loop's latch and hold later)
-        x_ref = self.lag0 * x_plan + self.lag1 * self.x_plan1 + self.lag2 * self.x_plan2
         v_rel = self.drift.output("v")
         force = self.m_amd * (a1m + self.drift.output("a"))
         v = v_cart if self.use_encoder else v_rel
-        # the force loop: the force applied (m_AMD a_c) against the reading the force asked for should give
-        f_meas = self.m_amd * a_cart if self.force_loop else 0.0
-        f_expected = self.force_ref.step(self.f_cmd)
-        f_corr = self.force_comp.step(f_expected - f_meas)
+        if self.force_loop:
+            # where the cart is when the force of this plan has acted (the loop's latch and hold later)
+            x_ref = self.lag0 * x_plan + self.lag1 * self.x_plan1 + self.lag2 * self.x_plan2
+            self.x_plan2 = self.x_plan1
+            self.x_plan1 = x_plan
+            # the force applied (m_AMD a_c) against the reading the force asked for should give
+            f_meas = self.m_amd * a_cart
+            f_expected = self.force_ref.step(self.f_cmd)
+            f_corr = self.force_comp.step(f_expected - f_meas)
+        else:
+            x_ref = x_plan
+            f_meas = f_expected = f_corr = 0.0
         u_pd = self.cart_kp * (x_ref - x_cart) + self.cart_kd * ((x_ref - self.x_ref) * self.fs - v_cart)
         f_cmd = force + self.alpha * u_pd
         volts = drive_voltage(force + f_corr, v, self.alpha, self.damping, self.coulomb, self.v_smooth)
@@ -204,8 +210,6 @@ class Realization2Step:
         self.a_rel = a_rel
         self.v_rel = v_rel
         self.x_ref = x_ref
-        self.x_plan2 = self.x_plan1
-        self.x_plan1 = x_plan
         self.x_plan = x_plan
         self.volts = volts
         self.f_cmd = f_cmd

@@ -44,14 +44,14 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 
 from rths_runtime.card import CardError
 from rths_runtime.errors import RigError
 
 from .constants import SETTLE_TIME, TRIP_RAMP_TIME, WATCHDOG_TIMEOUT
-from .interlocks import _isfinite
-from .rig import Rig
+from .interlocks import _isfinite, check_limits
+from .rig import Rig, _make
 
 __all__ = ["FS", "RANGE_V", "CONVERTER_BITS", "DISPLACEMENT_M_PER_V", "FORCE_N_PER_V", "FORCE_LIMIT", "STROKE",
            "VELOCITY_LIMIT", "AO_COMMAND", "AI_DISPLACEMENT", "AI_FORCE", "VELOCITY_FILTER_HZ", "START_TOLERANCE",
@@ -86,6 +86,8 @@ START_TOLERANCE = 1.0e-4
 """m; the actuator must be within this of 0 at start (the command starts at 0)."""
 
 _RAIL_V = RANGE_V * (1.0 - 1e-5)
+#: The card's channels, by kind (the channel map above).
+_CHANNELS = {"ai": (AI_DISPLACEMENT, AI_FORCE), "enc": (), "di": (), "ao": (AO_COMMAND,)}
 
 
 @dataclass
@@ -113,13 +115,8 @@ class HydraulicLimits:
     overrun_factor: float = 1.0
 
     def __post_init__(self):
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise RigError(f"limit {f.name} must be a positive finite number, got {v!r}")
-        for name, cap in (("stroke", STROKE), ("velocity", VELOCITY_LIMIT), ("force", FORCE_LIMIT)):
-            if getattr(self, name) > cap:
-                raise RigError(f"limit {name} = {getattr(self, name)} exceeds the actuator's {cap} (SI)")
+        check_limits(self, (("stroke", STROKE, "m", "the actuator's"), ("velocity", VELOCITY_LIMIT, "m/s",
+                            "the actuator's"), ("force", FORCE_LIMIT, "N", "the actuator's")))
 
 
 class HydraulicSample:
@@ -217,53 +214,12 @@ class HydraulicRig(Rig):
 
     def __init__(self, card, fs=FS, limits=None, recorder=None, settle=SETTLE_TIME, ramp_time=TRIP_RAMP_TIME,
                  clock=time.perf_counter, metadata=None):
-        if isinstance(fs, bool) or not (isinstance(fs, (int, float)) and math.isfinite(fs) and fs > 0):
-            raise RigError(f"fs must be a positive number of Hz, got {fs!r}")
-        for name, value in (("settle", settle), ("ramp_time", ramp_time)):
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-                raise RigError(f"{name} must be a finite number of s >= 0, got {value!r}")
-        if not callable(clock):
-            raise RigError(f"clock must be a callable returning seconds, got {clock!r}")
-        if limits is None or isinstance(limits, HydraulicLimits):
-            self.limits = limits or HydraulicLimits()
-        elif isinstance(limits, dict):
-            unknown = sorted(set(limits) - {f.name for f in fields(HydraulicLimits)})
-            if unknown:
-                raise RigError(f"limits: unknown key(s) {unknown}")
-            self.limits = HydraulicLimits(**limits)
-        else:
-            raise RigError(f"limits must be None, a HydraulicLimits or a dict, got {type(limits).__name__}")
-        self.card = card
-        self.fs = float(fs)
+        self._init_state(card, fs, settle, ramp_time, clock, metadata, recorder, _CHANNELS, HydraulicSample(),
+                         VELOCITY_FILTER_HZ)
+        self.limits = _make(HydraulicLimits, limits, "limits")
         self.gains = None
-        self.settle = float(settle)
-        self.ramp_time = float(ramp_time)
-        self._clock = clock
-        self._metadata = dict(metadata or {})
-        self._recorder_spec = recorder
-        self.recorder = None
-        self.ai_channels = [AI_DISPLACEMENT, AI_FORCE]
-        self.enc_channels = []
-        self.di_channels = []
-        self.ao_channels = [AO_COMMAND]
-        self._ao = [0.0]
         self._force_offset = 0.0
-        self._dt = 1.0 / self.fs
-        self._has_deadline = bool(getattr(card, "has_deadline", True))
-        self._vel_a = math.exp(-2.0 * math.pi * VELOCITY_FILTER_HZ * self._dt)
-        self.sample = HydraulicSample()
-        self.events = []
-        self.overruns = 0
-        self.max_compute = 0.0
-        self.tripped = None
-        self.samples = 0
-        self._k = 0
-        self._started = False
-        self._shut = False
-        self._amp_on = False  # "outputs live": the trip ramps the command only then
         self._cmd = 0.0
-        self._t_read = 0.0
-        self._recorded = -1
         self.names, self.units = self.record_layout()
         self._row = [0.0] * len(self.names)
 

@@ -20,7 +20,7 @@ from .constants import (AO_RANGE_V, CART_AMP_GAIN, CART_AMP_LIMIT_V, CART_STROKE
                         TABLE_AMP_GAIN, TABLE_AMP_PEAK_CURRENT, TABLE_SOFT_STROKE, TABLE_STROKE, TABLE_VEL_LIMIT,
                         WATCHDOG_TIMEOUT)
 
-__all__ = ["TripLimits", "Interlocks"]
+__all__ = ["TripLimits", "Interlocks", "check_limits"]
 
 
 @dataclass
@@ -67,17 +67,39 @@ class TripLimits:
     overrun_factor: float = 1.0
 
     def __post_init__(self):
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise RigError(f"limit {f.name} must be a positive finite number, got {v!r}")
-        if self.table_stroke > TABLE_STROKE:
-            raise RigError(f"limit table_stroke = {self.table_stroke} m exceeds the mechanical stroke {TABLE_STROKE} m")
-        if self.cart_stroke > CART_TRAVEL / 2:
-            raise RigError(f"limit cart_stroke = {self.cart_stroke} m exceeds half the cart travel {CART_TRAVEL / 2} m")
+        check_limits(self, (("table_stroke", TABLE_STROKE, "m", "the mechanical stroke"),
+                            ("cart_stroke", CART_TRAVEL / 2, "m", "half the cart travel")))
         if self.table_current > TABLE_AMP_GAIN * AO_RANGE_V or self.cart_voltage > CART_AMP_GAIN * AO_RANGE_V:
             raise RigError("limits table_current/cart_voltage exceed what the +/-10 V DAC can command")
 
+
+def check_limits(limits, caps):
+    """Check a limits dataclass: every field a positive finite number (not a bool), none past its hardware cap.
+
+    The validation shared by :class:`TripLimits` and
+    :class:`~rths_runtime.rig.hydraulic.HydraulicLimits`.
+
+    Parameters
+    ----------
+    limits : dataclass instance
+        Its fields are the limits (SI).
+    caps : iterable of (str, float, str, str)
+        ``(field, cap, unit, what)``: the field may not exceed ``cap``
+        (in ``unit``); ``what`` names the cap in the message.
+
+    Raises
+    ------
+    RigError
+        Naming the first field that is not a positive finite number, or past its cap.
+    """
+    for f in fields(limits):
+        v = getattr(limits, f.name)
+        if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+            raise RigError(f"limit {f.name} must be a positive finite number, got {v!r}")
+    for name, cap, unit, what in caps:
+        v = getattr(limits, name)
+        if v > cap:
+            raise RigError(f"limit {name} = {v} {unit} exceeds {what} {cap} {unit}")
 
 
 def _isfinite(x):
@@ -89,8 +111,52 @@ class Interlocks:
 
     Uses the rig's state: ``card``, ``limits``, ``gains``, ``sample``, ``fs``,
     the output list and its channel maps, and the rig's ``_calibrate`` and
-    ``_record``.
+    ``_record``.  :meth:`_init_state` sets the part of it every rig shares.
     """
+
+    def _init_state(self, card, fs, settle, ramp_time, clock, metadata, recorder, channels, sample, velocity_hz):
+        """Check the run's arguments, then set the state every rig shares (the card's channel map is data).
+
+        ``channels`` maps ``"ai"``, ``"enc"``, ``"di"``, ``"ao"`` to the
+        card's channel numbers; ``sample`` is the rig's reused sample object;
+        ``velocity_hz`` the corner of the velocity estimates' filter, Hz.  The
+        other arguments are the rig's constructor arguments of the same name.
+        """
+        if isinstance(fs, bool) or not (isinstance(fs, (int, float)) and math.isfinite(fs) and fs > 0):
+            raise RigError(f"fs must be a positive number of Hz, got {fs!r}")
+        for name, value in (("settle", settle), ("ramp_time", ramp_time)):
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise RigError(f"{name} must be a finite number of s >= 0, got {value!r}")
+        if not callable(clock):
+            raise RigError(f"clock must be a callable returning seconds, got {clock!r}")
+        self.card = card
+        self.fs = float(fs)
+        self.settle = float(settle)
+        self.ramp_time = float(ramp_time)
+        self._clock = clock
+        self._metadata = dict(metadata or {})
+        self._recorder_spec = recorder
+        self.recorder = None
+        self.ai_channels = list(channels["ai"])
+        self.enc_channels = list(channels["enc"])
+        self.di_channels = list(channels["di"])
+        self.ao_channels = list(channels["ao"])
+        self._ao = [0.0] * len(self.ao_channels)
+        self._dt = 1.0 / self.fs
+        self._has_deadline = bool(getattr(card, "has_deadline", True))
+        self._vel_a = math.exp(-2.0 * math.pi * velocity_hz * self._dt)
+        self.sample = sample
+        self.events = []
+        self.overruns = 0
+        self.max_compute = 0.0
+        self.tripped = None
+        self.samples = 0
+        self._k = 0
+        self._started = False
+        self._shut = False
+        self._amp_on = False  # "outputs live": the trip ramps the commands only then
+        self._t_read = 0.0
+        self._recorded = -1
 
     def _check_flags(self, ai, di, t):
         for j, v in enumerate(ai):

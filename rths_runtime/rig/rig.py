@@ -132,34 +132,17 @@ class Rig(Interlocks, Recording):
                  settle=SETTLE_TIME, ramp_time=TRIP_RAMP_TIME, clock=time.perf_counter, metadata=None):
         if config not in _CONFIG:
             raise RigError(f"config must be one of {', '.join(CONFIGURATIONS)}, got {config!r}")
-        if isinstance(fs, bool) or not (isinstance(fs, (int, float)) and math.isfinite(fs) and fs > 0):
-            raise RigError(f"fs must be a positive number of Hz, got {fs!r}")
-        for name, value in (("settle", settle), ("ramp_time", ramp_time)):
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-                raise RigError(f"{name} must be a finite number of s >= 0, got {value!r}")
-        if not callable(clock):
-            raise RigError(f"clock must be a callable returning seconds, got {clock!r}")
-        self.card = card
-        self.config = config
-        self.fs = float(fs)
-        self.limits = _make(TripLimits, limits, "limits")
-        self.gains = _make(Gains, gains, "gains", self._default_gains(config))
-        self.settle = float(settle)
-        self.ramp_time = float(ramp_time)
-        self._clock = clock
-        self._metadata = dict(metadata or {})
-        self._recorder_spec = recorder
-        self.recorder = None
         layout = _CONFIG[config]
+        self.config = config
         self.floors = layout["floors"]
         self.carts = layout["carts"]  # free carts, driven by the rig
         self.cart_encoders = layout["cart_enc"]  # carts whose position is read (free or locked)
-        self.ai_channels = ([AI_TABLE_ACC] + [_FLOOR_AI[f] for f in self.floors]
-                            + [_CART_AI[c] for c in self.carts])
-        self.enc_channels = [ENC_TABLE] + [_CART_ENC[c] for c in layout["cart_enc"]]
-        self.di_channels = list(_DI_CHANNELS)
-        self.ao_channels = [AO_TABLE] + [_CART_AO[c] for c in self.carts]
-        self._ao = [0.0] * len(self.ao_channels)
+        channels = {"ai": [AI_TABLE_ACC] + [_FLOOR_AI[f] for f in self.floors] + [_CART_AI[c] for c in self.carts],
+                    "enc": [ENC_TABLE] + [_CART_ENC[c] for c in layout["cart_enc"]],
+                    "di": _DI_CHANNELS, "ao": [AO_TABLE] + [_CART_AO[c] for c in self.carts]}
+        self._init_state(card, fs, settle, ramp_time, clock, metadata, recorder, channels, Sample(), VELOCITY_FILTER_HZ)
+        self.limits = _make(TripLimits, limits, "limits")
+        self.gains = _make(Gains, gains, "gains", self._default_gains(config))
         self._sens = ([TABLE_ACCEL_SENS] + [FLOOR_ACCEL_SENS] * len(self.floors)
                       + [CART_ACCEL_SENS] * len(self.carts))
         self._bias = [0.0] * len(self.ai_channels)
@@ -171,26 +154,10 @@ class Rig(Interlocks, Recording):
         self._ai_floor_t = tuple(self._ai_floor.items())  # per-sample loops iterate these
         self._ai_cart_t = tuple(self._ai_cart.items())
         self._enc_cart_t = tuple(self._enc_cart.items())
-        dt = 1.0 / self.fs
-        self._dt = dt
-        self._has_deadline = bool(getattr(card, "has_deadline", True))
-        self._vel_a = math.exp(-2.0 * math.pi * VELOCITY_FILTER_HZ * dt)
-        self.sample = Sample()
-        self.events = []
-        self.overruns = 0
-        self.max_compute = 0.0
-        self.tripped = None
-        self.samples = 0
-        self._k = 0
-        self._started = False
-        self._shut = False
-        self._amp_on = False
         self._ref = 0.0
         self._ref_vel = 0.0
         self._cart_ref = {1: 0.0, 2: 0.0}
         self._cart_ff = {1: 0.0, 2: 0.0}
-        self._t_read = 0.0
-        self._recorded = -1
         self._current = 0.0
         self._table_cmd = 0.0
         self.names, self.units = self.record_layout()
@@ -505,7 +472,7 @@ class Rig(Interlocks, Recording):
 
 
 def _make(cls, spec, what, default=None):
-    """Build a TripLimits/Gains from None, an instance, or a dict of overrides."""
+    """Build a TripLimits/HydraulicLimits/Gains from None, an instance, or a dict of overrides."""
     if spec is None:
         return default if default is not None else cls()
     if isinstance(spec, cls):

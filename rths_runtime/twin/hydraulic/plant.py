@@ -200,39 +200,33 @@ def coefficients(params=None):
     return p.gain * p.a1b0, a
 
 
-def transfer_function(params=None):
-    """Command-to-displacement transfer function ``GP(s)`` as polynomials.
+def transfer_function(params=None, output="displacement"):
+    """Command-to-``output`` transfer function of the plant as polynomials.
 
     Parameters
     ----------
     params : HydraulicParams or None
         Plant (default nominal).
+    output : str
+        One of :data:`OUTPUTS`: ``"displacement"``, ``GP(s)`` (m per m
+        commanded), or ``"force"``, ``GP(s) (me s^2 + ce s + ke)`` (N per m
+        commanded: what the specimen needs to move as it does).
 
     Returns
     -------
     num, den : ndarray
         Coefficients, highest power first.
     """
-    b0, a = coefficients(params)
-    return np.array([b0]), a
+    if output not in OUTPUTS:
+        raise TwinError(f"output must be one of {', '.join(OUTPUTS)}, got {output!r}")
+    p = HydraulicParams() if params is None else params
+    b0, a = coefficients(p)
+    return (np.array([b0]) if output == "displacement" else b0 * np.array([p.me, p.ce, p.ke])), a
 
 
 def force_transfer_function(params=None):
-    """Command-to-force transfer function ``GP(s) (me s^2 + ce s + ke)`` (N per m commanded).
-
-    Parameters
-    ----------
-    params : HydraulicParams or None
-        Plant (default nominal).
-
-    Returns
-    -------
-    num, den : ndarray
-        Coefficients, highest power first.
-    """
-    p = HydraulicParams() if params is None else params
-    b0, a = coefficients(p)
-    return b0 * np.array([p.me, p.ce, p.ke]), a
+    """Command-to-force polynomials (N per m commanded) of ``params``: ``transfer_function(params, "force")``."""
+    return transfer_function(params, "force")
 
 
 def state_space(params=None):
