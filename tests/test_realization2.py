@@ -342,13 +342,13 @@ def test_blwn_accuracy_against_the_full_twin(accurate, tmp_path):
 
 @pytest.mark.shared
 @pytest.mark.parametrize("name", [
-    pytest.param(n, marks=pytest.mark.xfail(strict=True, reason="issue 12, not met: 11.4 % on floor 1 at the 0.016 "
+    pytest.param(n, marks=pytest.mark.xfail(strict=True, reason="issue 12, not met: 10.3 % on floor 1 at the 0.0175 "
                                             "scale the honest preflight accepts (sensor noise dominates)"))
     if n.startswith("CapeMendocino") else n for n in EARTHQUAKES])
 def test_earthquakes_nrmse(accurate, ground_motions_dir, name, tmp_path):
-    # measured (floor 1, floor 2) at the honest preflight's scales (0.019, 0.028, 0.016) with the 7th-order drift
-    # filter: Kobe 6.6 %, 4.5 %; Northridge 8.8 %, 6.8 %; Cape Mendocino 11.4 %, 8.4 % (NOT met: at 0.016 the
-    # accelerometer noise is a larger share). Before, at the old optimistic check's scales 0.05-0.1 with the
+    # measured (floor 1, floor 2) at the honest preflight's scales with the identified spreads (0.0221, 0.0323,
+    # 0.0175): Kobe 5.9 %, 4.0 %; Northridge 7.7 %, 5.9 %; Cape Mendocino 10.3 %, 7.6 % (NOT met: at 0.0175 the
+    # accelerometer noise is a larger share; session 3, at 0.019/0.028/0.016: 6.6/4.5, 8.8/6.8, 11.4/8.4 %). Before, at the old optimistic check's scales 0.05-0.1 with the
     # 4th-order 0.1 Hz filter: 7.6/5.5, 8.2/6.1, 7.8/6.0 %.
     from rths_design.io.ground_motion import load_ground_motion, motion_to_table_command
 
