@@ -148,7 +148,7 @@ def test_realization1_matrix(seed, motion, tmp_path_factory):
 
 @pytest.mark.long
 @matrix
-@pytest.mark.xfail(strict=True, reason="issue 12, not reached yet: Realization 2 on a varied unit is 15-30 % at the "
+@pytest.mark.xfail(strict=True, reason="issue 12, not reached yet: Realization 2 on a varied unit is 9.6-19.3 % at the "
                                        "scales its pre-run check accepts, the accelerometers' noise dominating "
                                        "(docs/workflow.md, the test matrix)")
 @pytest.mark.parametrize("seed", UNITS[:1])
