@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["expected_crossings", "level_with_probability", "largest_scale_with_probability", "run_peak_factor"]
+__all__ = ["expected_crossings", "level_with_probability", "run_peak_factor"]
 
 _SQRT2PI = math.sqrt(2.0 * math.pi)
 _SQRT2 = math.sqrt(2.0)
@@ -157,47 +157,6 @@ def level_with_probability(path, dt, sigma, sigma_dot, probability, tol=1e-4):
         else:
             hi = mid
     return hi
-
-
-def largest_scale_with_probability(path, dt, level, offset, sigma, sigma_dot, probability, tol=1e-4):
-    """The largest ``s`` with ``|s path| + offset`` plus the wander crossing ``level`` at most ``probability``.
-
-    Parameters
-    ----------
-    path : sequence of float
-        ``P(t)`` at scale 1 (it scales with the motion).
-    dt : float
-        s.
-    level : float
-        The allowed value.
-    offset : float
-        A bound that does not scale (friction mismatch): taken off the level.
-    sigma, sigma_dot, probability, tol : float
-        As for :func:`level_with_probability`.
-
-    Returns
-    -------
-    float
-        0 when the wander alone crosses, ``inf`` when nothing moves.
-    """
-    room = level - offset
-    if room <= 0.0 or expected_crossings([0.0, 0.0], dt, room, sigma, sigma_dot) * len(path) > probability:
-        return 0.0
-    peak = max((abs(p) for p in path), default=0.0)
-    if peak <= 0.0:
-        return math.inf
-    lo, hi = 0.0, room / peak
-
-    def ok(s):
-        return expected_crossings([s * p for p in path], dt, room, sigma, sigma_dot) <= probability
-
-    while hi - lo > tol * hi:
-        mid = 0.5 * (lo + hi)
-        if ok(mid):
-            lo = mid
-        else:
-            hi = mid
-    return lo
 
 
 def run_peak_factor(h, fs, duration, confidence):

@@ -74,6 +74,17 @@ UNCERTAINTY_DEFAULTS = {"accel_noise": 0.03, "response": 0.10, "sensor_gain": 0.
                         "drive_beta": 0.05, "drive_coulomb": 0.2}
 
 
+def _motion(xg):
+    """The table command as floats, refused when empty or not finite (``TestError``, one line)."""
+    x = [float(v) for v in xg]
+    if not x:
+        raise TestError("motion: the table command is empty")
+    for k, v in enumerate(x):
+        if not math.isfinite(v):
+            raise TestError(f"motion: sample {k} is not finite ({v!r})")
+    return x
+
+
 def ground_from_displacement(xg, fs, lag=0.0, lead=0.0):
     """Ground acceleration and displacement lists shifted in time (offline, before the loop).
 
@@ -172,12 +183,7 @@ def check_feasible(xg, fs, limits=None, stroke_margin=0.005):
         When a peak exceeds its limit; the message gives the largest scale that fits.
     """
     lim = limits or _rig.TripLimits()
-    x = [float(v) for v in xg]
-    if not x:
-        raise TestError("motion: the table command is empty")
-    for k, v in enumerate(x):
-        if not math.isfinite(v):
-            raise TestError(f"motion: sample {k} is not finite ({v!r})")
+    x = _motion(xg)
     peak_x = max(abs(v) for v in x)
     peak_v = max((abs(x[k] - x[k - 1]) * fs for k in range(1, len(x))), default=0.0)
     peak_a = max((abs(x[k + 1] - 2 * x[k] + x[k - 1]) * fs * fs for k in range(1, len(x) - 1)), default=0.0)
@@ -426,12 +432,7 @@ def preflight(bundle, xg, limits=None, settle=None, margin=PREFLIGHT_MARGIN, con
     """
     lim = limits or _rig.TripLimits()
     fs = bundle.fs
-    x = [float(v) for v in xg]
-    if not x:
-        raise TestError("motion: the table command is empty")
-    for k, v in enumerate(x):
-        if not math.isfinite(v):
-            raise TestError(f"motion: sample {k} is not finite ({v!r})")
+    x = _motion(xg)
     r = bundle.realization
     if settle is None:
         settle = R2_SETTLE if r == 2 else _rig.SETTLE_TIME
