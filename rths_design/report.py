@@ -88,10 +88,15 @@ def format_value(value):
     return str(value)
 
 
+#: Verdicts flagged like "NO": a campaign step that refused, tripped, failed or was blocked, as its section
+#: writes them (upper case: the quantity names "tripped"... of the key/value tables are not verdicts).
+_BAD_STATUS = ("REFUSED", "TRIPPED", "FAILED", "BLOCKED")
+
+
 def _cell(value):
     text = html.escape(format_value(value))
-    # only the explicit verdict "NO" is flagged: a 0 or a False setting is not a failure
-    if isinstance(value, str) and value == "NO":
+    # only the explicit verdict "NO" and a stopped step are flagged: a 0 or a False setting is not a failure
+    if isinstance(value, str) and (value == "NO" or value.startswith(_BAD_STATUS)):
         cls = ' class="bad"'
     elif isinstance(value, str) and value == "pending":
         cls = ' class="pending"'

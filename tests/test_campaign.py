@@ -6,7 +6,11 @@
   digests are the files', the weighing is the twin's own (twin_truth.weigh),
   the identified modes are the unit's (its eigen-analysis), and a hybrid run
   the pre-run check refuses is a stopped step with the check's own message and
-  largest passing scale, not a crash.
+  largest passing scale, not a crash (a motion scaled past the check, injected).
+* Each realization plays its own motion: filtered to its band
+  (``MOTION_BAND``: the cart's 0.5 Hz) and scaled by ``rths motion
+  --fit-bundle`` to its own bundle's pre-run check, against a reference full
+  test of that same motion; Realization 2 through the CLI within 10 %.
 * Through the CLI alone the campaign reaches the test matrix's accuracy on
   that unit: the accelerometers calibrated by ``rths building --sensor-gains
   --calibrate-from`` (against the twin's own sensitivities), the loop's given
@@ -21,6 +25,7 @@
 
 import json
 import os
+import shutil
 
 import pytest
 
@@ -53,7 +58,8 @@ def test_the_twin_runs_through_without_a_pause(twin_campaign):
         if rec["status"] == "blocked":  # only what needs a refused run's record
             assert all(state["steps"]["run_" + m.removesuffix(".rec")]["status"] == "refused" for m in rec["missing"])
     for step in ("run_full", "building", "bundle_r1", "run_r1_quake0", "cart", "bundle_r2", "reference_quake0",
-                 "evaluate_r1_quake0"):
+                 "evaluate_r1_quake0", "motion_r2_quake0", "run_r2_quake0", "reference_r2_quake0",
+                 "evaluate_r2_quake0"):
         assert state["steps"][step]["status"] == "done", step
 
 
@@ -128,12 +134,78 @@ def test_realization1_through_the_cli_meets_the_target(twin_campaign):
     assert {ch: r["nrmse"] for ch, r in calibrated.responses.items()} == state["results"]["r1_quake0"]
 
 
-def test_a_refused_run_is_a_stopped_step_with_the_preflight_message(twin_campaign):
+def test_realization2_through_the_cli_meets_the_target(twin_campaign):
+    """Issue 12: Realization 2 within 10 % on both floors, accelerometers, against the same unit's full test."""
+    folder, _, state = twin_campaign
+    summary = state["steps"]["evaluate_r2_quake0"]["summary"]
+    assert summary["realization"] == 2 and summary["gains"]
+    assert state["steps"]["evaluate_r2_quake0"]["inputs"].keys() >= {"reference_r2_quake0.rec"}
+    for ch, r in state["results"]["r2_quake0"].items():
+        assert r <= 0.10, f"Realization 2 {ch}: NRMSE {100 * r:.2f} %"
+
+
+def test_each_realization_plays_its_own_band_at_its_own_check(twin_campaign):
+    from rths_design.cli.motion import BUNDLE_FRACTION
     from rths_design.io import load_record
+    from rths_design.workflows.common import MOTION_BAND
     from rths_runtime.bundle import load_test_bundle
     from rths_runtime.loops.preflight import preflight
 
     folder, _, state = twin_campaign
+    for r, name in ((1, "quake0.npz"), (2, "r2_quake0.npz")):
+        rec = load_record(folder / name)
+        assert rec.metadata["band"] == list(MOTION_BAND[r])
+        # at BUNDLE_FRACTION of the bundle's check (or of the table's, whichever is smaller)
+        check = preflight(load_test_bundle(folder / f"r{r}.json"), [float(v) for v in rec["table_cmd"]])
+        assert check.accepted and check.max_scale >= 1 / BUNDLE_FRACTION * (1 - 2e-3), (r, check.max_scale)
+        assert r == 1 or check.max_scale == pytest.approx(1 / BUNDLE_FRACTION, rel=2e-3)
+
+
+def test_motion_fit_bundle_is_the_checks_scale_and_refuses_a_bad_bundle(twin_campaign, tmp_path, capsys):
+    from rths_design.cli.motion import BUNDLE_FRACTION, FIT_FRACTION
+
+    folder, _, _ = twin_campaign
+    out = tmp_path / "m.npz"
+    argv = ["motion", "kanai-tajimi", "--seed", "4", "--band", "0.5", "20"]
+    assert main([*argv, "--fit-bundle", str(folder / "r2.json"), "-o", str(out), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    check = summary["bundle_check"]
+    assert check["binding"] == "cart_stroke" and check["fraction"] == BUNDLE_FRACTION
+    assert summary["scale"] == pytest.approx(min(BUNDLE_FRACTION * check["max_scale"],
+                                                 FIT_FRACTION * summary["feasibility"]["max_scale"] * summary["scale"]),
+                                             rel=1e-9)
+    (tmp_path / "bad.json").write_text("{}")
+    code = main([*argv, "--fit-bundle", str(tmp_path / "bad.json"), "-o", str(tmp_path / "n.npz")])
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "bad.json" in err and "Traceback" not in err
+    assert not (tmp_path / "n.npz").exists()
+
+
+def test_a_refused_run_is_a_stopped_step_with_the_preflight_message(twin_campaign, tmp_path, monkeypatch):
+    """Fault injected: Realization 2's motion written at 1.5 times what its check accepts; nothing moves."""
+    import rths_design.cli.motion as motion_cli
+    from rths_design.io import load_record
+    from rths_runtime.bundle import load_test_bundle
+    from rths_runtime.loops.preflight import preflight
+
+    folder = tmp_path / "c"
+    shutil.copytree(twin_campaign[0], folder)
+    state_file = folder / cp.STATE_FILE  # the copy's commands name the copy's files: only what changed reruns
+    state_file.write_text(state_file.read_text().replace(str(twin_campaign[0]), str(folder)))
+    os.remove(folder / "r2_quake0.npz")
+    fit = motion_cli._bundle_scale
+
+    def inflated(path, displacement, fs):  # the fault: Realization 2's check read 1.5 times too lenient
+        check = fit(path, displacement, fs)
+        if str(path).endswith("r2.json"):
+            check.max_scale *= 1.5
+        return check
+
+    monkeypatch.setattr(motion_cli, "_bundle_scale", inflated)
+    stale = (folder / "r2_quake0.rec").read_bytes()  # the earlier run's record: kept, never evaluated again
+    assert main(["campaign", *RIG, "-o", str(folder)]) == 2
+    state = _state(folder)
+    assert state["status"] == "refused" and state["refused"] == ["run_r2_quake0"]
     for step in state["refused"]:
         rec = state["steps"][step]
         bundle = load_test_bundle(folder / rec["argv"][rec["argv"].index("--bundle") + 1])
@@ -141,9 +213,11 @@ def test_a_refused_run_is_a_stopped_step_with_the_preflight_message(twin_campaig
         plan = preflight(bundle, xg)
         assert not plan.accepted and rec["message"] == plan.message()
         assert rec["max_scale"] == pytest.approx(plan.max_scale)
-        assert not (folder / rec["argv"][rec["argv"].index("-o") + 1]).exists()  # nothing moved
-    # a motion is scaled to Realization 1's pre-run check, and Realization 1 accepted it
-    assert state["steps"]["run_r1_quake0"]["status"] == "done"
+        assert rec["max_scale"] == pytest.approx(1 / (1.5 * motion_cli.BUNDLE_FRACTION), rel=2e-3)
+    assert (folder / "r2_quake0.rec").read_bytes() == stale  # nothing moved, nothing overwritten
+    assert state["steps"]["evaluate_r2_quake0"] == {"status": "blocked", "missing": ["r2_quake0.rec"]}
+    assert state["steps"]["evaluate_r1_quake0"]["status"] == "done"
+    assert state["results"]["r2_quake0"]["max_scale"] == rec["max_scale"]
 
 
 def test_rerun_skips_everything_and_conflicts_are_refused(twin_campaign, capsys):

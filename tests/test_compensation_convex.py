@@ -127,3 +127,54 @@ def test_discrete_iir_variant_with_inverse_poles():
     assert residuals(f, H, BAND).phase_deg < 3.0
     _, h = signal.sosfreqz(D.sos, worN=[0.0], fs=FS)
     assert abs(h[0] * complex(G(0.0)) - 1) < 1e-6
+
+
+def _chebyshev_centre_problem():
+    """min t s.t. |x - c_k| <= t for three points c_k: the circumcentre of a right triangle, t its half hypotenuse."""
+    import cvxpy as cp
+
+    x, t = cp.Variable(2), cp.Variable()
+    points = np.array([[0.0, 0.0], [4.0, 0.0], [0.0, 3.0]])
+    return cp.Problem(cp.Minimize(t), [cp.norm(x - c, 2) <= t for c in points]), x, t
+
+
+def test_solver_ladder_moves_on_when_clarabel_stalls(monkeypatch):
+    """A rung that raises (Clarabel's InsufficientProgress) is passed over; the next one's answer is exact."""
+    import cvxpy as cp
+
+    from rths_design.compensation import convex
+
+    tried = []
+    solve = cp.Problem.solve
+
+    def stalls_first(self, *args, **kwargs):
+        tried.append(kwargs)
+        if len(tried) == 1:
+            raise cp.SolverError("Solver 'CLARABEL' failed.")
+        return solve(self, *args, **kwargs)
+
+    monkeypatch.setattr(cp.Problem, "solve", stalls_first)
+    prob, x, t = _chebyshev_centre_problem()
+    assert convex.solve(prob) == cp.OPTIMAL
+    assert tried[1] == dict(solver=cp.CLARABEL, **convex.SOLVER_LADDER[1][1])
+    # without equilibration Clarabel stops about 2e-4 from the centre here: the callers check on their own grid
+    assert x.value == pytest.approx([2.0, 1.5], abs=1e-3) and t.value == pytest.approx(2.5, abs=1e-3)
+
+
+def test_solver_ladder_raises_when_every_rung_fails(monkeypatch):
+    import cvxpy as cp
+
+    from rths_design.compensation import convex
+
+    def fails(self, *args, **kwargs):
+        raise cp.SolverError("failed")
+
+    monkeypatch.setattr(cp.Problem, "solve", fails)
+    with pytest.raises(cp.SolverError):
+        convex.solve(_chebyshev_centre_problem()[0])
+    # a named solver is tried alone
+    calls = []
+    monkeypatch.setattr(cp.Problem, "solve", lambda self, *a, **k: calls.append(k) or fails(self))
+    with pytest.raises(cp.SolverError):
+        convex.solve(_chebyshev_centre_problem()[0], "SCS")
+    assert calls == [{"solver": "SCS"}]

@@ -36,11 +36,94 @@ def demo(tmp_path_factory):
 def test_quick_demo_runs_and_writes_every_figure(demo):
     code, out, summary, lines = demo
     assert code == 0
-    assert set(summary["steps"]) == {"blwn_full", "blwn_top", "earthquake_full", "compensation", "stability",
-                                     "realization1", "realization2", "highrise"}
+    assert list(summary["steps"])[0] == "campaign"  # the documented workflow first: later steps run its bundles
+    assert set(summary["steps"]) == {"campaign", "blwn_full", "blwn_top", "earthquake_full", "compensation",
+                                     "stability", "realization1", "realization2", "highrise"}
     for name in summary["figures"].values():
         assert (out / name).stat().st_size > 10_000
     assert "Kanai-Tajimi" in lines  # no folder given: the stochastic stand-in
+
+
+def test_campaign_runs_through_the_command_line_and_its_bundles_are_the_tests(demo):
+    """The first step is `rths campaign --rig twin` as a user types it; Realization 1 and 2 run its bundles."""
+    code, out, summary, lines = demo
+    steps = summary["steps"]
+    camp = steps["campaign"]
+    assert camp["command"] == f"rths campaign --rig twin --seed 0 -o {out / 'campaign'} --quick"
+    assert camp["exit_code"] == 0 and camp["status"] == "done" and camp["refused"] == []
+    state = json.loads((out / "campaign" / "campaign.json").read_text())
+    assert camp["steps_done"] == camp["steps_total"] == len(state["order"])
+    # the section is the state file's: modes, each test's scale and NRMSE per floor as `rths evaluate` gave them
+    assert [m["freq_hz"] for m in camp["modes"]] == [m["freq_hz"] for m in state["results"]["modes"]]
+    assert [t["test"] for t in camp["tests"]] == ["r1_quake0", "r2_quake0"]
+    for t in camp["tests"]:
+        assert t["status"] == "done" and 0 < t["scale"]
+        assert t["floor1_nrmse"] == state["results"][t["test"]]["floor1_acc"]
+        assert t["floor2_nrmse"] == state["results"][t["test"]]["floor2_acc"]
+    titles = [t["title"] for t in camp["tables"]]
+    assert len(titles) == 3 and "campaign.json" in titles[2]
+    assert [row[0] for row in camp["tables"][2]["rows"]] == state["order"]
+    assert "campaign done" in lines and "r2_quake0 kanai-tajimi" in lines
+    # the demo's hybrid tests run the campaign's bundles, and the R2 margin is that bundle's drive model
+    assert steps["realization1"]["bundle"] == str(out / "campaign" / "r1.json")
+    assert steps["realization2"]["bundle"] == str(out / "campaign" / "r2.json")
+    r2 = json.loads((out / "campaign" / "r2.json").read_text())
+    assert steps["realization2"]["sensor_delay_ms"] == pytest.approx(1e3 * r2["delays"]["sensor"])
+    assert not (out / "bundles" / "r1_test.json").exists() and not (out / "bundles" / "r2_test.json").exists()
+
+
+def test_a_refused_campaign_step_is_reported_not_raised(tmp_path, monkeypatch):
+    """A run the pre-run check refuses is a row of the section (exit 2), not a crash of the demo."""
+    import sys
+
+    import rths_design.cli
+    from rths_design.report import _cell
+    from rths_design.workflows.demo import DemoContext
+    from rths_design.workflows.demo_campaign import step_campaign
+
+    state = {"settings": {"motions": ["kanai-tajimi:0"]}, "status": "refused", "refused": ["run_r2_quake0"],
+             "order": ["motion_quake0", "run_r1_quake0", "motion_r2_quake0", "run_r2_quake0"],
+             "steps": {"motion_quake0": {"status": "done", "command": "rths motion ...", "summary": {"scale": 0.4}},
+                       "run_r1_quake0": {"status": "done", "command": "rths run ...", "summary": {"overruns": 0}},
+                       "motion_r2_quake0": {"status": "done", "command": "rths motion ...",
+                                            "summary": {"scale": 0.08}},
+                       "run_r2_quake0": {"status": "refused", "command": "rths run ...",
+                                         "message": "cart_stroke above its limit", "max_scale": 0.5}},
+             "results": {"r1_quake0": {"floor1_acc": 0.01, "floor2_acc": 0.02},
+                         "r2_quake0": {"refused": "cart_stroke above its limit", "max_scale": 0.5}}}
+
+    def refused_campaign(argv):  # what `rths campaign` leaves when a run is refused: its state, exit 2
+        folder = Path(argv[argv.index("-o") + 1])
+        folder.mkdir(parents=True)
+        (folder / "campaign.json").write_text(json.dumps(state))
+        print("rths campaign: error: run_r2_quake0 refused by the pre-run check", file=sys.stderr)
+        return 2
+
+    monkeypatch.setattr(rths_design.cli, "main", refused_campaign)
+    lines = []
+    section, _ = step_campaign(DemoContext(out=tmp_path, log=lines.append))
+    assert section["exit_code"] == 2 and section["status"] == "refused" and section["refused"] == ["run_r2_quake0"]
+    r1, r2 = section["tests"]
+    assert r1["status"] == "done" and r1["floor2_nrmse"] == 0.02 and r1["scale"] == 0.4
+    assert r2["status"].startswith("refused: cart_stroke") and r2["floor1_nrmse"] is None
+    assert section["tables"][0]["rows"][1][-1].startswith("REFUSED: cart_stroke")
+    assert [row[1] for row in section["tables"][2]["rows"]] == ["done", "done", "done", "REFUSED"]
+    assert any("refused by the pre-run check" in line for line in lines)  # its stderr is in the demo's log
+    assert 'class="bad"' in _cell(r2["status"].upper()) and 'class="bad"' not in _cell("tripped")
+
+
+def test_hybrid_steps_are_skipped_when_the_campaign_made_no_bundle(tmp_path):
+    """A campaign stopped before its bundles: the Realization steps say so in their sections, the demo goes on."""
+    from rths_design.workflows.demo import DemoContext
+    from rths_design.workflows.realization1 import step_realization1
+    from rths_design.workflows.realization2 import step_realization2
+
+    ctx = DemoContext(out=tmp_path, log=lambda line: None,
+                      results={"campaign": {"state": {"status": "tripped"}, "code": 3}})
+    for step, name in ((step_realization1, "r1.json"), (step_realization2, "r2.json")):
+        section, figures = step(ctx)
+        assert figures == {} and section["skipped"].startswith(f"skipped: the campaign made no {name}")
+        assert "campaign tripped, exit 3" in section["skipped"]
 
 
 def test_modes_and_building_match_the_twin(demo):

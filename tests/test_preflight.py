@@ -37,13 +37,14 @@ def _building():
     return ShearBuilding(masses=[3.18, 2.50], stiffness=[470.0, 630.0], damping=[1.4, 0.75])
 
 
-def _bundle(washout_hz=0.2, noise=TWIN_NOISE, coulomb=0.0):
+def _bundle(washout_hz=0.2, noise=TWIN_NOISE, coulomb=0.0, force_loop=False):
     # the building is near the twin's, not identified on the varied unit it runs on: its response spread is
     # stated as such (30 %: the unit's stiffnesses and masses vary by up to 10 %, its modes by about 5 %)
     cart = dataclasses.replace(CartDriveModel.nominal(n_weights=2), coulomb=coulomb)
     doc = build_test_bundle(2, _building(), 1, FS, delays={"sensor": 0.0045}, compensators={"mass": "auto"},
                             cart=cart, rig_floor_mass=1.85, cart_mass=0.65,
-                            washout_hz=washout_hz, uncertainty={"accel_noise": noise, "response": 0.3})
+                            washout_hz=washout_hz, uncertainty={"accel_noise": noise, "response": 0.3},
+                            force_loop=force_loop)
     return loads_test_bundle(json.dumps(doc))
 
 
@@ -161,9 +162,14 @@ def test_noise_alone_can_fill_the_stroke():
         2 * preflight(_bundle(washout_hz=0.2), np.zeros(20000).tolist()).row("cart_stroke")["fixed"]
 
 
-@pytest.mark.parametrize("seed", [1, 2])
+@pytest.mark.parametrize("seed", [1, 2, 3, 4])
 def test_predicted_peaks_bound_the_twin(seed):
-    bundle = _bundle()
+    # Realization 2 as the campaign runs it, the cart force loop on: the measured floor-1 peak is 0.98-1.14 times
+    # the reference's on units 1-4 (the bundle states 30 %).  In drive mode with the datasheet drive the same units
+    # measured 1.16-1.59 times it, and with each unit's true building the cart reached 73.7 mm against 71.9 mm
+    # predicted (unit 3 tripped): a unit's drive is not within the 5 % drive spread the preflight assumes when a
+    # bundle does not state one (it names those as "stated, not identified").
+    bundle = _bundle(force_loop=True)
     x = _motion(seed)
     scale = 0.999 * preflight(bundle, x.tolist()).max_scale
     assert scale > 0

@@ -341,19 +341,17 @@ def test_blwn_accuracy_against_the_full_twin(accurate, tmp_path):
 
 
 @pytest.mark.shared
-@pytest.mark.parametrize("name", [
-    pytest.param(n, marks=pytest.mark.xfail(strict=True, reason="issue 12, not met: 10.3 % on floor 1 at the 0.0175 "
-                                            "scale the honest preflight accepts (sensor noise dominates)"))
-    if n.startswith("CapeMendocino") else n for n in EARTHQUAKES])
+@pytest.mark.parametrize("name", EARTHQUAKES)
 def test_earthquakes_nrmse(accurate, ground_motions_dir, name, tmp_path):
-    # measured (floor 1, floor 2) at the honest preflight's scales with the identified spreads (0.0221, 0.0323,
-    # 0.0175): Kobe 5.9 %, 4.0 %; Northridge 7.7 %, 5.9 %; Cape Mendocino 10.3 %, 7.6 % (NOT met: at 0.0175 the
-    # accelerometer noise is a larger share; session 3, at 0.019/0.028/0.016: 6.6/4.5, 8.8/6.8, 11.4/8.4 %). Before, at the old optimistic check's scales 0.05-0.1 with the
-    # 4th-order 0.1 Hz filter: 7.6/5.5, 8.2/6.1, 7.8/6.0 %.
+    # measured (floor 1, floor 2), each record filtered to Realization 2's band (MOTION_BAND: from 0.5 Hz, the
+    # cart's stroke) at the preflight's scales 0.0238 / 0.0481 / 0.0270: Kobe 5.4 %, 4.0 %; Northridge 5.5 %, 4.4 %;
+    # Cape Mendocino 7.6 %, 5.2 %.  From 0.25 Hz, at 0.0221 / 0.0323 / 0.0175: 5.9 / 4.0, 7.7 / 5.9, 10.3 / 7.6 %
+    # (the accelerometers' noise a larger share of the smaller response).
     from rths_design.io.ground_motion import load_ground_motion, motion_to_table_command
+    from rths_design.workflows.common import MOTION_BAND, MOTION_PAD
 
     gm = load_ground_motion(ground_motions_dir / name)
-    xg = motion_to_table_command(gm, fs=FS, band=(0.25, 20.0), pad=2.0).displacement
+    xg = motion_to_table_command(gm, fs=FS, band=MOTION_BAND[2], pad=MOTION_PAD).displacement
     scale = 1.0
     for _ in range(4):  # "scaled to fit": the pre-run check names the largest scale
         try:

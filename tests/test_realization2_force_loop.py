@@ -4,7 +4,9 @@ Judged as the issue asks: NRMSE of both floors (floor 1 the accelerometer, floor
 by ``num_time_lag``) after a zero-phase 20 Hz low-pass, against the same twin unit's full-structure test played
 with the same table command, with the drive model's ``alpha`` or ``beta`` off by 5 %.  The bundle is built from
 the unit's own truth (structure, masses, sensor delay: what a perfect identification would give), so that only
-the drive model is wrong.  Measured figures: docs/rths-loops.md, "Cart force loop".
+the drive model is wrong.  Measured figures: docs/rths-loops.md, "Cart force loop".  The target itself (10 %
+with the identified drive off by 5 %, on the matrix's units and motions, through the campaign's identification)
+is tests/test_campaign_matrix.py's ``test_realization2_with_the_drive_model_off_by_five_percent``.
 """
 
 from __future__ import annotations
@@ -178,10 +180,32 @@ def test_force_loop_on_three_units_and_four_perturbations(seed, d_alpha, d_beta,
     _check_unit(seed, d_alpha, d_beta, tmp_path)
 
 
-@pytest.mark.long
-@pytest.mark.xfail(strict=True, reason="not met: unit 1, beta +5 %: 15.4 % / 12.4 % on the twin against 5.9 % in the "
-                   "model; the twin/model gap of units 2 and 3 was the cart accelerometer's sensitivity and delay "
-                   "and floor 1's delay (now in the bundle); what is left at 0.02 m/s^2 is the accelerometers' "
-                   "noise (docs/rths-loops.md, 'Cart force loop')")
-def test_target_ten_percent_with_the_drive_model_off_by_five_percent(tmp_path, no_refusal):
-    assert max(_check_unit(UNITS[0], 0.0, 0.05, tmp_path)) <= 0.10
+
+
+@pytest.mark.parametrize("ratio", [0.0, 0.15, 0.3])
+def test_controller_is_the_tustin_map_of_the_pi_force_controller(ratio):
+    """C(s) = w_c (s + beta/m) (s + w_i) / s^3 against scipy's bilinear map of the whole polynomial."""
+    from scipy import signal
+
+    from rths_design.compensation.force_loop import force_loop_controller
+
+    fc, beta, m, fs = 20.0, 10.6, 0.64, 1000.0
+    wc = 2 * np.pi * fc
+    sos = np.asarray(force_loop_controller(fc, beta, m, fs, integral_ratio=ratio))
+    assert sos.shape == (1 if ratio == 0 else 2, 6)
+    num = np.polymul([wc, wc * beta / m], [1.0, ratio * wc] if ratio else [1.0])
+    den = [1.0, 0.0, 0.0, 0.0] if ratio else [1.0, 0.0, 0.0]
+    b, a = signal.bilinear(num, den, fs)
+    f = np.array([0.5, 1.32, 3.58, 20.0, 100.0])
+    _, h_ref = signal.freqz(b, a, worN=f, fs=fs)
+    _, h = signal.sosfreqz(sos, worN=f, fs=fs)
+    np.testing.assert_allclose(h, h_ref, rtol=1e-9)
+
+
+@pytest.mark.parametrize("ratio", [-0.1, 0.5, float("nan")])
+def test_controller_refuses_an_integral_ratio_out_of_range(ratio):
+    from rths_design.compensation.force_loop import force_loop_controller
+    from rths_design.errors import InputError
+
+    with pytest.raises(InputError, match="integral_ratio"):
+        force_loop_controller(20.0, 10.6, 0.64, 1000.0, integral_ratio=ratio)

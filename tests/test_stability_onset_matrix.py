@@ -104,7 +104,7 @@ def test_onset_on_every_unit_within_5_percent_of_the_predicted_margin(tmp_path_f
 def test_linear_model_predicts_the_onset_without_friction_on_every_unit(tmp_path_factory, tmp_path):
     # The drive model is linear and leaves the cart's Coulomb friction out: with the friction removed from the
     # twin unit and from the bundle's feed-forward, its margin on the unit's true floor, drive and accelerometer
-    # must give the twin's onset (measured: +1.3 % to +4.7 % on units 1-5).
+    # must give the twin's onset (measured: -0.8 % to +3.4 % on units 1-5).
     from rths_design.stability import realization2
     from rths_design.workflows.twin_truth import twin_cart_plant
     from rths_runtime.bundle import loads_test_bundle

@@ -234,7 +234,7 @@ def run(args):
     emit(args, summary, f"wrote {args.output}: Realization {args.realization} at {args.fs:g} Hz, delays "
                         f"{ {k: round(v, 6) for k, v in doc['delays'].items()} }, compensators "
                         f"{sorted(doc['compensators']) or 'none'}"
-                        + (f"\nnominal (documented constants or assumptions, not identified or given): "
+                        + ("\nnominal (documented constants or assumptions, not identified or given): "
                            + "; ".join(f"{', '.join(k for k in nominal if srcs[k]['note'] == note)}: {note}"
                                        for note in dict.fromkeys(srcs[k]["note"] for k in nominal))
                            if nominal else ""))

@@ -43,12 +43,18 @@ def _run(args):
         raise InputError(f"--motions {args.motions}: no such folder")
     log = (lambda line: print(line, file=sys.stderr)) if args.json else print
     summary = run_demo(args.output, motions_dir=args.motions, quick=args.quick, seed=args.seed, log=log)
+    camp = summary["steps"].get("campaign", {})
     full = summary["steps"]["blwn_full"]["modes"]
     top = summary["steps"]["blwn_top"]["modes"]
     eq = summary["steps"]["earthquake_full"]
     comp = summary["steps"].get("compensation", {}).get("channels", {})
     loops = summary["steps"].get("stability", {}).get("loops", {})
-    lines = ["", "mode   identified   twin truth   error", *(
+    pct = (lambda v: "-" if v is None else f"{100 * v:.2f} %")
+    lines = ["", f"campaign {camp.get('status')} (exit {camp.get('exit_code')}): {camp.get('state_file')}",
+             *(f"  {t['test']} {t['motion']}: scale {t['scale'] if t['scale'] is None else format(t['scale'], '.3g')}"
+               f", NRMSE floor 1 {pct(t['floor1_nrmse'])}, floor 2 {pct(t['floor2_nrmse'])}"
+               + ("" if t["status"] == "done" else f" ({t['status']})") for t in camp.get("tests", [])),
+             "", "mode   identified   twin truth   error", *(
         f"full {m['mode']}  {m['freq_hz']:7.4f} Hz  {m['true_freq_hz']:7.4f} Hz  {100 * m['freq_error']:+.2f} %"
         for m in full),
         f"top 1   {top[0]['freq_hz']:7.4f} Hz  {top[0]['true_freq_hz']:7.4f} Hz  {100 * top[0]['freq_error']:+.2f} %",

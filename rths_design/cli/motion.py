@@ -1,13 +1,17 @@
 """``rths motion``: a ground motion turned into a table displacement command.
 
-``rths motion PATH [--scale X | --fit-table] [--fs HZ] [--band LO HI] [--pad S] [-o FILE]`` reads a
-ground motion (PEER AT2 or two-column text; ``PATH`` = ``kanai-tajimi`` makes a
+``rths motion PATH [--scale X | --fit-table | --fit-bundle BUNDLE] [--fs HZ] [--band LO HI] [--pad S]
+[-o FILE]`` reads a ground motion (PEER AT2 or two-column text; ``PATH`` = ``kanai-tajimi`` makes a
 seeded stochastic one), converts it with
 :func:`rths_design.io.motion_to_table_command`, prints its PGA, duration,
 peaks and feasibility on the table (with the largest feasible scale), and
 writes a record with ``table_cmd`` (m) and ``ground_acc`` (the scaled,
 time-scaled ground acceleration, m/s^2).  ``--fit-table`` picks
-:data:`FIT_FRACTION` of the largest feasible scale.  Without ``-o`` it only
+:data:`FIT_FRACTION` of the largest feasible scale; ``--fit-bundle`` the
+smaller of that and :data:`BUNDLE_FRACTION` of the largest scale the test
+bundle's pre-run check accepts (:func:`rths_runtime.loops.preflight.preflight`,
+what ``rths run --bundle`` checks), so the motion written is one the test
+will run.  Without ``-o`` it only
 reports (exit 0, feasible or not); with ``-o`` an infeasible scale is an error
 (exit 2) and nothing is written.
 """
@@ -18,11 +22,15 @@ from rths_design.cli import emit
 from rths_design.cli._common import HERTZ, NUMBER, POSITIVE, add_output_options, check_band, finish
 from rths_runtime.validate import nonnegative, option
 
-__all__ = ["register", "FIT_FRACTION", "SYNTHETIC"]
+__all__ = ["register", "FIT_FRACTION", "BUNDLE_FRACTION", "SYNTHETIC"]
 
 #: Fraction of the largest feasible scale chosen by ``--fit-table``: leaves
 #: 10 % for the servo's tracking error and overshoot on top of the stroke margin.
 FIT_FRACTION = 0.9
+#: Fraction of the largest scale a test bundle's pre-run check accepts chosen by ``--fit-bundle``: the check
+#: already holds its stated margins and the identification's spreads; 2 % keeps a rerun of the check (another
+#: settle window's bias) from refusing the motion it scaled.
+BUNDLE_FRACTION = 0.98
 #: ``PATH`` value that asks for a Kanai-Tajimi motion instead of a file.
 SYNTHETIC = "kanai-tajimi"
 
@@ -44,6 +52,9 @@ def register(subparsers):
     group.add_argument("--scale", type=NUMBER, default=1.0, metavar="X", help="amplitude factor (default 1)")
     group.add_argument("--fit-table", action="store_true",
                        help=f"use {100 * FIT_FRACTION:g} %% of the largest scale the table can play")
+    group.add_argument("--fit-bundle", metavar="BUNDLE", default=None,
+                       help=f"the smaller of --fit-table and {100 * BUNDLE_FRACTION:g} %% of the largest scale the "
+                            "test bundle's pre-run check accepts (what rths run --bundle checks)")
     p.add_argument("--fs", type=POSITIVE, default=1000.0, metavar="HZ", help="loop rate of the command, Hz (default 1000)")
     p.add_argument("--time-scale", type=POSITIVE, default=1.0, metavar="X",
                    help="time compression: model time = record time / X, accelerations unchanged (default 1)")
@@ -60,7 +71,7 @@ def register(subparsers):
     p.set_defaults(func=_run)
     from rths_runtime.cli import declare_files
 
-    declare_files(p, outputs=[("output", "-o")],
+    declare_files(p, inputs=[("fit_bundle", "--fit-bundle")], outputs=[("output", "-o")],
                   extra=lambda args: ([] if args.path == SYNTHETIC else [("", args.path)], []))
 
 
@@ -96,10 +107,13 @@ def _run(args):
         fail(f"a command of at most {MAX_SAMPLES} samples", f"{n:.3g} samples ({motion.duration:g} s / "
              f"{args.time_scale:g} at {args.fs:g} Hz)", source="--fs, --time-scale", described=True)
     options = {"fs": args.fs, "time_scale": args.time_scale, "band": band, "pad": args.pad}
-    scale = args.scale
-    if args.fit_table:
-        unit = feasibility(motion_to_table_command(motion, scale=1.0, **options))
-        scale = FIT_FRACTION * unit.max_scale
+    scale, test_check = args.scale, None
+    if args.fit_table or args.fit_bundle:
+        unit_command = motion_to_table_command(motion, scale=1.0, **options)
+        scale = FIT_FRACTION * feasibility(unit_command).max_scale
+        if args.fit_bundle:
+            test_check = _bundle_scale(args.fit_bundle, unit_command.displacement, args.fs)
+            scale = min(scale, BUNDLE_FRACTION * test_check.max_scale)
     command = motion_to_table_command(motion, scale=scale, **options)
     report = feasibility(command)
     summary = {
@@ -110,10 +124,16 @@ def _run(args):
         "command_duration": command.displacement.size / args.fs, "feasibility": report.as_dict(),
         "output": None,
     }
+    if test_check is not None:
+        summary["bundle_check"] = {"bundle": args.fit_bundle, "max_scale": test_check.max_scale,
+                                   "binding": test_check.binding, "fraction": BUNDLE_FRACTION}
     text = (f"{motion.name}: {motion.npts} samples at dt {motion.dt:g} s ({motion.duration:.2f} s), "
             f"PGA {motion.pga:.4g} m/s^2 ({motion.pga / G:.4g} g)\n"
             f"command: scale {scale:.4g} (PGA {abs(scale) * motion.pga:.4g} m/s^2), time scale {args.time_scale:g}, "
             f"{command.displacement.size / args.fs:.2f} s at {args.fs:g} Hz\n{report.text()}")
+    if test_check is not None:
+        text += (f"\n{args.fit_bundle}: its pre-run check accepts up to {test_check.max_scale:.4g} times this motion "
+                 f"(binding: {test_check.binding}); chosen {scale:.4g}")
     if not report.feasible and args.output:
         emit(args, summary, text)
         raise InputError(f"--scale: {scale:g} exceeds the largest feasible scale {report.max_scale:.4g} "
@@ -122,6 +142,19 @@ def _run(args):
         summary["output"] = str(_write(args, motion, command, report))
         text += f"\nwrote {summary['output']}"
     return finish(args, summary, text)
+
+
+def _bundle_scale(path, displacement, fs):
+    """The pre-run check of the test bundle ``path`` on ``displacement`` (scale 1): its largest passing scale."""
+    from rths_design.errors import InputError
+    from rths_runtime.bundle import load_test_bundle
+    from rths_runtime.loops.preflight import preflight
+
+    check = preflight(load_test_bundle(path, fs=fs), [float(v) for v in displacement])
+    if not check.max_scale > 0:
+        raise InputError(f"--fit-bundle: {path}: no scale of this motion passes its pre-run check "
+                         f"(binding: {check.binding}); nothing written")
+    return check
 
 
 def _write(args, motion, command, report):

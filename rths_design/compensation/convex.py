@@ -105,6 +105,56 @@ def _band_data(plant, band, frf, n_band):
     return f_m[inside], H_m[inside].astype(complex)
 
 
+#: What :func:`solve` tries, in order, when no solver is named: Clarabel as it comes, then the two settings that
+#: rescue its ``InsufficientProgress`` on the ill-conditioned fixed-pole bases (a five-pole mass path on a twin
+#: unit stalled at a gap of 6e-5 with the defaults and solved with either), then SCS.
+SOLVER_LADDER = ((cp.CLARABEL, {}), (cp.CLARABEL, {"equilibrate_enable": False}),
+                 (cp.CLARABEL, {"static_regularization_constant": 1e-7}),
+                 (cp.SCS, {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iters": 200000}))
+
+
+def solve(problem, solver=None):
+    """Solve a cvxpy problem: with ``solver`` alone if named, else down :data:`SOLVER_LADDER` to the first success.
+
+    Every caller checks its result on its own dense grid and reports figures
+    computed from the compensator, never from the solver's objective, so a
+    later rung's lower accuracy cannot pass unseen.
+
+    Parameters
+    ----------
+    problem : cvxpy.Problem
+    solver : str, optional
+        A cvxpy solver name.
+
+    Returns
+    -------
+    str
+        The problem's status after the last attempt.
+
+    Raises
+    ------
+    cvxpy.SolverError
+        When every attempt raised.
+    """
+    ladder = ((solver, {}),) if solver else SOLVER_LADDER
+    error = None
+    for name, settings in ladder:
+        try:
+            # cvxpy's "Solution may be inaccurate" advises a solver switch: the ladder is that switch, and the
+            # callers check the result themselves.
+            with warnings.catch_warnings():
+                warnings.filterwarnings("ignore", message="Solution may be inaccurate")
+                problem.solve(solver=name, **settings)
+        except cp.SolverError as exc:
+            error = exc
+            continue
+        if problem.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE, cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE):
+            return problem.status
+    if error is not None and problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
+        raise error
+    return problem.status
+
+
 def _socp(M_band, target, weight, M_hf, dc_row, dc_value, bound, objective, solver):
     """Solve for x; return (x, status).  Rows are complex; columns are pre-scaled by the caller."""
     nx = M_band.shape[1]
@@ -124,12 +174,9 @@ def _socp(M_band, target, weight, M_hf, dc_row, dc_value, bound, objective, solv
     else:
         prob = cp.Problem(cp.Minimize(cp.sum_squares(e_re) + cp.sum_squares(e_im)), cons)
     try:
-        # cvxpy's "Solution may be inaccurate" advises a solver switch the user cannot make.  An inaccurate
-        # optimum is harmless here: the caller checks the bound on the dense grid, and every figure reported
-        # (band error, gain) is computed from the compensator itself, not from the solver's objective.
-        with warnings.catch_warnings():
-            warnings.filterwarnings("ignore", message="Solution may be inaccurate")
-            prob.solve(solver=solver or cp.CLARABEL)
+        # an inaccurate optimum is harmless here: the caller checks the bound on the dense grid, and every figure
+        # reported (band error, gain) is computed from the compensator itself
+        solve(prob, solver)
     except cp.SolverError as exc:
         return None, f"solver error ({exc})"
     if prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or x.value is None:
@@ -144,7 +191,7 @@ def _lowest_hf_gain(M_hf, dc_row, dc_value, solver):
     cons = [cp.norm(cp.vstack([M_hf.real @ x, M_hf.imag @ x]), 2, axis=0) <= g]
     if dc_row is not None:
         cons.append(dc_row @ x == dc_value)
-    cp.Problem(cp.Minimize(g), cons).solve(solver=solver or cp.CLARABEL)
+    solve(cp.Problem(cp.Minimize(g), cons), solver)
     return float(g.value) if g.value is not None else math.nan
 
 
@@ -219,7 +266,7 @@ def design_convex(G, tau, band, *, poles="inverse", fs=None, max_hf_gain_db=DEFA
     n_band, n_hf : int
         Grid sizes (band grid unused when ``frf`` is given).
     solver : str, optional
-        cvxpy solver name (default CLARABEL).
+        cvxpy solver name (default: :data:`SOLVER_LADDER`, Clarabel first).
     inverse_options : dict, optional
         Extra keyword arguments for the reference :func:`design_inverse`.
 
@@ -367,7 +414,7 @@ def design_convex_discrete(G, tau, band, fs, *, poles=None, n_taps=None, max_hf_
         ``(G, tau)`` pair (default the design plant alone): a family around
         the model makes the bound robust to its error.
     solver : str, optional
-        cvxpy solver name (default CLARABEL).
+        cvxpy solver name (default: :data:`SOLVER_LADDER`, Clarabel first).
 
     Returns
     -------

@@ -34,7 +34,7 @@ import cvxpy as cp
 import numpy as np
 from scipy import signal
 
-from rths_design.compensation.convex import _ba_to_sos
+from rths_design.compensation.convex import _ba_to_sos, solve
 from rths_design.compensation.discretize import DiscreteCompensator
 from rths_design.compensation.tracking import command_spectrum, loop_error
 from rths_design.compensation.verify import band_grid, hf_gain, hf_grid, residuals
@@ -106,7 +106,7 @@ def design_convex_loop(plant, band, fs, D_ref, *, max_hf_gain_db, hf_start, targ
     target_delay : float
         Target delay, s.
     solver : str, optional
-        cvxpy solver (default CLARABEL).
+        cvxpy solver (default: :data:`rths_design.compensation.convex.SOLVER_LADDER`).
     n_band, n_transition, n_hf, n_loop : int
         Grid sizes (band, transition region, bounded region, loop error).
 
@@ -178,7 +178,7 @@ def design_convex_loop(plant, band, fs, D_ref, *, max_hf_gain_db, hf_start, targ
             cons.append(cp.norm(cp.vstack([Mh.real @ x, Mh.imag @ x]), 2, axis=0) <= grid_bound)
         prob = cp.Problem(cp.Minimize(t), cons)
         try:
-            prob.solve(solver=solver or cp.CLARABEL)
+            solve(prob, solver)
         except cp.SolverError as exc:
             return None, f"the convex solver failed ({exc})"
         if prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or x.value is None:

@@ -33,6 +33,7 @@ __all__ = [
     "MASS_LOOP_GAIN",
     "MASS_BAND",
     "MASS_NOISE_GAIN_DB",
+    "MASS_POLES",
     "MASS_HF_START",
     "MASS_SENSOR_SPREAD",
     "mass_path_lead",
@@ -64,7 +65,14 @@ MASS_LOOP_GAIN = 0.93
 #: Band (Hz) over which the automatic mass-path compensator is optimal: it holds both modes (1.32, 3.58 Hz).
 MASS_BAND = (0.1, 5.0)
 #: Bound on the automatic mass-path compensator's own gain (dB): the accelerometer noise it passes to the cart.
-MASS_NOISE_GAIN_DB = 20.0
+#: 26 dB with :data:`MASS_POLES` 5: the path's phase lag at the second mode is what limits Realization 2 once
+#: the noise is down (a lag ``phi`` is a damper ``(m_AMD + dm) omega phi`` on floor 1): on unit 2 of the test
+#: matrix -31.7 mrad at 3.65 Hz with 3 poles and 20 dB, +21 % on the hybrid's second-mode damping and a 6.8 %
+#: floor-1 error without noise; -14.0 mrad with 5 poles and 26 dB, 4.6 %.  With the noise the floors' error above
+#: 4.5 Hz did not change; 6 poles, or 5 with 32 dB, cannot meet the loop-gain bound.
+MASS_NOISE_GAIN_DB = 26.0
+#: Fixed poles of the automatic mass-path compensator (its numerator has two more taps).
+MASS_POLES = 5
 #: Above this frequency (Hz) the mass path counts as high frequency (twice :data:`MASS_BAND`'s upper edge).
 MASS_HF_START = 10.0
 #: The automatic mass-path compensator's loop-gain bound also holds for an accelerometer this much faster.
@@ -137,7 +145,7 @@ def sensor_model(delay, zeta=0.7):
 
 
 def mass_path_compensator(sensor_delay, actuator_delay, fs, max_path_gain, *, sensor_zeta=0.7, band=MASS_BAND,
-                          hf_start=MASS_HF_START, noise_gain_db=MASS_NOISE_GAIN_DB, pole_hz=100.0, n_poles=3,
+                          hf_start=MASS_HF_START, noise_gain_db=MASS_NOISE_GAIN_DB, pole_hz=100.0, n_poles=MASS_POLES,
                           sensor_spread=MASS_SENSOR_SPREAD):
     """Convex-optimal mass-path compensator ``K_m`` for Realization 2 (``mass=auto``).
 
@@ -156,10 +164,10 @@ def mass_path_compensator(sensor_delay, actuator_delay, fs, max_path_gain, *, se
     ``(m_AMD + dm) omega phi`` on the floor and a gain error as a mass, so the
     band error matters more than for an open-loop compensator.  Against the
     first-order lead (:func:`mass_path_lead`) with the same loop gain bound the
-    error at 3.58 Hz drops from 5.6 % / -1.6 deg to 1.1 % / -1.0 deg (the
-    lead's gain rises through the band; -0.7 deg without ``sensor_spread``),
-    because the sensor's roll-off above 50 Hz leaves room for ``K_m`` to rise
-    there instead.
+    error at 3.58 Hz drops from 5.6 % / -1.6 deg to 1.3 % / -0.76 deg (4.46 ms
+    sensor, the defaults; the lead's gain rises through the band), because the
+    sensor's roll-off above 50 Hz leaves room for ``K_m`` to rise there
+    instead.
 
     Parameters
     ----------

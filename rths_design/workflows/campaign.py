@@ -38,10 +38,10 @@ import io
 import json
 from pathlib import Path
 
-from rths_design.workflows.campaign_steps import (DEFAULTS, MOUNT, QUICK, SCALE_FRACTION, SCHEMA, STATE_FILE, WEIGH,
+from rths_design.workflows.campaign_steps import (DEFAULTS, MOUNT, QUICK, SCHEMA, STATE_FILE, WEIGH,
                                                   Settings, Step, campaign_steps)
 
-__all__ = ["SCHEMA", "STATE_FILE", "MOUNT", "WEIGH", "DEFAULTS", "QUICK", "SCALE_FRACTION", "Step", "Settings",
+__all__ = ["SCHEMA", "STATE_FILE", "MOUNT", "WEIGH", "DEFAULTS", "QUICK", "Step", "Settings",
            "campaign_steps", "run_command", "digest", "Campaign"]
 
 def run_command(argv):
@@ -261,14 +261,18 @@ class Campaign:
         st["status"] = "running"
         self.save()
         refused = []
+        # outputs of the runs refused in this pass: a file of that name left by an earlier run is not this
+        # test's record, and nothing may be evaluated on it
+        stale = set()
         for i, step in enumerate(self.steps):
             label = f"[{i + 1}/{len(self.steps)}] {step.key}"
-            if self._current(step):
+            missing = [n for n in step.inputs if n in stale or not Path(self.path(n)).is_file()]
+            if not missing and self._current(step):
                 self.log(f"{label}: done, its files unchanged: skipped")
-            elif [n for n in step.inputs if not Path(self.path(n)).is_file()]:
-                missing = [n for n in step.inputs if not Path(self.path(n)).is_file()]
+            elif missing:
                 st["steps"][step.key] = {"status": "blocked", "missing": missing}
-                self.log(f"{label}: blocked (no {', '.join(missing)})")
+                self.log(f"{label}: blocked (no {', '.join(missing)}"
+                         + (": its run was refused)" if stale.intersection(missing) else ")"))
             elif step.kind == "weigh":
                 absent = self._weigh(step)
                 if absent:
@@ -287,6 +291,7 @@ class Campaign:
                     return st
                 if status == "refused":
                     refused.append(step.key)
+                    stale.update(step.outputs)
             if until == step.key:
                 st["status"] = "stopped"
                 self.save()
@@ -347,10 +352,7 @@ class Campaign:
             st["mounted"] = step.config
         self.save()
         try:
-            if step.kind == "motion":
-                code, summary = self._motion(step, argv, rec)
-            else:
-                code, summary = run_command(argv)
+            code, summary = run_command(argv)
         except TestError as exc:
             if step.kind != "test":
                 raise
@@ -379,26 +381,6 @@ class Campaign:
         self.log("  " + _brief(step, summary))
         self.save()
         return "done"
-
-    def _motion(self, step, argv, rec):
-        """``rths motion --fit-table``, then scaled to :data:`SCALE_FRACTION` of Realization 1's pre-run check."""
-        from rths_design.io import load_record
-        from rths_runtime.bundle import load_test_bundle
-        from rths_runtime.loops.preflight import preflight
-
-        code, summary = run_command(argv)
-        xg = [float(v) for v in load_record(self.path(step.outputs[0])).channel("table_cmd")]
-        check = preflight(load_test_bundle(self.path("r1.json")), xg)
-        factor = min(1.0, SCALE_FRACTION * float(check.max_scale))
-        rec["r1_max_scale"] = float(check.max_scale)
-        if factor < 1.0:
-            scaled = [a for a in argv if a != "--fit-table"]
-            scaled[-2:-2] = ["--scale", f"{summary['scale'] * factor:.6g}"]
-            rec["command"] = _quote(scaled)
-            self.log(f"  Realization 1's pre-run check passes {check.max_scale:.3g} times it: "
-                     f"{_quote(scaled)}")
-            code, summary = run_command(scaled)
-        return code, summary
 
     def _largest_scale(self, step):
         """The largest scale the pre-run check accepts for a refused test step (None if it cannot say)."""

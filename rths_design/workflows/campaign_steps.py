@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-__all__ = ["SCHEMA", "STATE_FILE", "MOUNT", "WEIGH", "DEFAULTS", "QUICK", "MOTION_CONVERSION", "SCALE_FRACTION", "FS",
-           "Step", "Settings", "campaign_steps"]
+__all__ = ["SCHEMA", "STATE_FILE", "MOUNT", "WEIGH", "DEFAULTS", "QUICK", "motion_conversion", "FS", "Step",
+           "Settings", "campaign_steps"]
 
 #: Schema of ``campaign.json``.
 SCHEMA = "rths.campaign/1"
@@ -37,13 +37,33 @@ DEFAULTS = {"blwn_s": 600.0, "trial_s": 30.0, "drive_s": 30.0, "motion_s": 20.0,
             "motions": ["kanai-tajimi:0"]}
 #: Quick settings (tests, rehearsals): shorter records, one short motion.
 QUICK = {"blwn_s": 120.0, "trial_s": 20.0, "drive_s": 20.0, "motion_s": 10.0, "motions": ["kanai-tajimi:0"]}
-#: How a motion becomes a table command (``rths motion`` options): the band and the quiet pad of the test
-#: matrix (:func:`rths_design.workflows.matrix.matrix_motion`).
-MOTION_CONVERSION = ("--band", "0.25", "20", "--pad", "2")
-#: The motions are played at this fraction of the largest scale Realization 1's pre-run check accepts (at most 1).
-SCALE_FRACTION = 0.98
 #: Loop rate, Hz.
 FS = 1000.0
+
+
+def motion_conversion(realization, bundle):
+    """How a motion becomes realization ``realization``'s table command (``rths motion`` options).
+
+    Its band and quiet pad (:data:`rths_design.workflows.common.MOTION_BAND`,
+    as the test matrix's :func:`~rths_design.workflows.matrix.matrix_motion`)
+    and its scale fitted to the test bundle ``bundle``'s pre-run check
+    (``--fit-bundle``: what ``rths run --bundle`` will accept).
+
+    Parameters
+    ----------
+    realization : int
+        1 or 2.
+    bundle : str
+        Path of the test bundle.
+
+    Returns
+    -------
+    list of str
+    """
+    from rths_design.workflows.common import MOTION_BAND, MOTION_PAD
+
+    lo, hi = MOTION_BAND[realization]
+    return ["--band", f"{lo:g}", f"{hi:g}", "--pad", f"{MOTION_PAD:g}", "--fit-bundle", bundle]
 
 
 @dataclass(frozen=True)
@@ -64,8 +84,8 @@ class Step:
     weigh : tuple of str
         Masses it weighs (keys of :data:`WEIGH`).
     kind : str
-        ``"command"``, ``"weigh"``, ``"motion"`` (the motion scaled to the
-        pre-run check of Realization 1) or ``"test"`` (``rths run --bundle``).
+        ``"command"``, ``"weigh"`` or ``"test"`` (``rths run --bundle``: a
+        refusal by its pre-run check is recorded, not a failure).
     """
 
     key: str
@@ -140,8 +160,9 @@ def campaign_steps(settings):
     Configurations in order: ``full`` (BLWN, modes, building), ``top`` (BLWN,
     table path and compensator, Realization 1's bundle trimmed on a trial,
     the motions scaled to its pre-run check, Realization 1), ``bottom``
-    (weighing, cart drive, Realization 2), ``full`` again (the reference of
-    each motion) and the evaluations.
+    (weighing, cart drive, Realization 2 with the motions filtered and scaled
+    for its own check), ``full`` again (the reference of each test's motion)
+    and the evaluations.
 
     Parameters
     ----------
@@ -203,13 +224,21 @@ def campaign_steps(settings):
              ("building.json", "blwn_top.rec", "r1_trial.rec"), ("r1.json",)),
     ]
     quakes = [f"quake{k}" for k in range(len(settings.motions))]
-    for q, motion in zip(quakes, settings.motions):
-        source, extra = _motion_source(motion)
-        duration = ["--duration", f"{n['motion_s']:g}"] if source == "kanai-tajimi" else []
-        steps.append(Step(f"motion_{q}", lambda c, s=source, e=extra + duration, q=q:
-                          ["motion", s, *e, *MOTION_CONVERSION, "--fit-table", "-o", c.path(f"{q}.npz")],
-                          ("r1.json",) + (() if source == "kanai-tajimi" else (str(Path(source).resolve()),)),
-                          (f"{q}.npz",), kind="motion"))
+
+    def motion_steps(r):
+        out, bundle = [], f"r{r}.json"
+        for q, motion in zip(quakes, settings.motions):
+            source, extra = _motion_source(motion)
+            duration = ["--duration", f"{n['motion_s']:g}"] if source == "kanai-tajimi" else []
+            name = f"{q}.npz" if r == 1 else f"r2_{q}.npz"
+            out.append(Step(f"motion_{q}" if r == 1 else f"motion_r2_{q}",
+                            lambda c, s=source, e=extra + duration, name=name:
+                            ["motion", s, *e, *motion_conversion(r, c.path(bundle)), "-o", c.path(name)],
+                            (bundle,) + (() if source == "kanai-tajimi" else (str(Path(source).resolve()),)),
+                            (name,)))
+        return out
+
+    steps += motion_steps(1)
     for q in quakes:
         steps.append(Step(f"run_r1_{q}", lambda c, q=q: ["run", "--rig", settings.spec("top"), "--seed", seed,
                                                          "--bundle", c.path("r1.json"), "--motion",
@@ -233,20 +262,26 @@ def campaign_steps(settings):
                                      c.path("drive.rec"), "-o", c.path("r2.json")],
              ("building.json", "blwn_top.rec", "cart.json", "drive.rec"), ("r2.json",)),
     ]
+    steps += motion_steps(2)
     for q in quakes:
         steps.append(Step(f"run_r2_{q}", lambda c, q=q: ["run", "--rig", settings.spec("bottom"), "--seed", seed,
                                                          "--bundle", c.path("r2.json"), "--motion",
-                                                         c.path(f"{q}.npz"), "-o", c.path(f"r2_{q}.rec")],
-                          ("r2.json", f"{q}.npz"), (f"r2_{q}.rec",), config="bottom", kind="test"))
-    for q in quakes:
-        steps.append(Step(f"reference_{q}", lambda c, q=q: ["run", "--rig", settings.spec("full"), "--seed", seed,
-                                                            "--excitation", c.path(f"{q}.npz"), "-o",
-                                                            c.path(f"reference_{q}.rec")],
-                          (f"{q}.npz",), (f"reference_{q}.rec",), config="full"))
+                                                         c.path(f"r2_{q}.npz"), "-o", c.path(f"r2_{q}.rec")],
+                          ("r2.json", f"r2_{q}.npz"), (f"r2_{q}.rec",), config="bottom", kind="test"))
+    # the reference of each test: the full structure playing the same table command
+    references = {"r1": lambda q: (f"{q}.npz", f"reference_{q}.rec"),
+                  "r2": lambda q: (f"r2_{q}.npz", f"reference_r2_{q}.rec")}
+    for r, files in references.items():
+        for q in quakes:
+            motion, ref = files(q)
+            steps.append(Step(ref.removesuffix(".rec"), lambda c, motion=motion, ref=ref:
+                              ["run", "--rig", settings.spec("full"), "--seed", seed, "--excitation",
+                               c.path(motion), "-o", c.path(ref)], (motion,), (ref,), config="full"))
     for q in quakes:
         for r in ("r1", "r2"):
-            steps.append(Step(f"evaluate_{r}_{q}", lambda c, q=q, r=r: ["evaluate", c.path(f"{r}_{q}.rec"),
-                                                                        "--reference", c.path(f"reference_{q}.rec"),
-                                                                        "--gains", c.path("building.json")],
-                              (f"{r}_{q}.rec", f"reference_{q}.rec", "building.json")))
+            ref = references[r](q)[1]
+            steps.append(Step(f"evaluate_{r}_{q}", lambda c, q=q, r=r, ref=ref: ["evaluate", c.path(f"{r}_{q}.rec"),
+                                                                                 "--reference", c.path(ref),
+                                                                                 "--gains", c.path("building.json")],
+                              (f"{r}_{q}.rec", ref, "building.json")))
     return steps

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["FS", "ACTUATOR_LATENCY", "PAPER", "PAPER_EARTHQUAKES", "check_run", "relative", "run_entry",
+__all__ = ["FS", "ACTUATOR_LATENCY", "MOTION_BAND", "MOTION_PAD", "PAPER", "PAPER_EARTHQUAKES", "check_run", "relative", "run_entry",
            "pyplot", "plot_frfs", "plot_pair", "paper_earthquakes", "fit_rths_scale", "run_rths",
            "aligned_numerical", "ground_acceleration", "modes_and_peaks", "compare_modes", "floor_errors",
            "save_figure"]
@@ -27,6 +27,19 @@ __all__ = ["FS", "ACTUATOR_LATENCY", "PAPER", "PAPER_EARTHQUAKES", "check_run", 
 FS = 1000.0
 #: Command latency of the twin and the rig: one sample latched plus half a sample of hold (s).
 ACTUATOR_LATENCY = 1.5 / FS
+#: Band (Hz) a ground motion is filtered to before a hybrid test, per realization
+#: (:func:`rths_design.io.motion_to_table_command`; ``rths motion --band``).  Realization 1: the table's
+#: stroke.  Realization 2: the cart's.  The cart applies the top story's shear, which below the first mode
+#: is the top mass riding on the table, ``m2 a_g``, and the cart must move ``(m2 + dm) / m_AMD - 1`` (about
+#: 4) times the table's displacement to apply it (measured: a cart peak 9-14 times the table's, the drift
+#: filter's corner adding its overshoot).  On the matrix's motions 68-85 % of the cart's motion is below 0.5 Hz, where the
+#: floors' accelerations have 0-2 % of their power, so the 0.25 Hz corner spent the stroke on what the test is
+#: not judged by and the pre-run check accepted only 0.04-0.06 of the motion, a scale at which the
+#: accelerometers' noise is 5-9 % of the floors' response.  With 0.5 Hz it accepts 1.9-2.5 times more
+#: (docs/workflow.md).  The reference full test plays the same filtered motion.
+MOTION_BAND = {1: (0.25, 20.0), 2: (0.5, 20.0)}
+#: Quiet time before and after a test's motion, s.
+MOTION_PAD = 2.0
 #: Figures the paper reports (Hz): the two-story structure, the top story
 #: alone, and Realization 1's second mode (to be compared with 3.58 Hz).
 PAPER = {"full_modes_hz": [1.32, 3.58], "top_mode_hz": 2.47, "r1_second_mode_hz": 3.74}

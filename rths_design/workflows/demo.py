@@ -8,9 +8,9 @@ models through their Python API) and returns ``(section, figures)``: a
 plain-JSON summary section and a ``{name: file}`` dict of the figures it
 wrote under ``out/``.  The computations themselves are the workflows'
 functions, which return what they computed (``identify_twin``,
-``compensate_twin``, ``stability_loops``, ``realization1_bundle``,
-``realization2_design``, ...).  Objects later steps need go in
-``ctx.results``: ``building`` (the identified ShearBuilding), ``fits`` and
+``compensate_twin``, ``stability_loops``, ``drive_loop``, ...).
+Objects later steps need go in ``ctx.results``: ``campaign`` (its folder,
+state and exit code), ``building`` (the identified ShearBuilding), ``fits`` and
 ``compensators`` (per channel: the fit ``G(s) e^{-s tau}`` and the exported
 continuous compensator), ``cart_drive``, ``motion`` and ``reference`` (the
 full-test record of the earthquake, its motion, scale and table command,
@@ -31,31 +31,41 @@ Section conventions (all optional, read by the report):
 
 Steps (the issue's numbering in brackets):
 
-1. [1] BLWN on twin ``full``: H1/LPM FRFs from table acceleration to both
+1. [5] The guided campaign on the twin, through the public command line as a
+   user types it: ``rths campaign --rig twin`` into ``out/campaign/``, with
+   the demo's seed, ``--quick`` and a ``--motion`` for each of the paper's
+   earthquakes in ``motions_dir`` (:mod:`rths_design.workflows.demo_campaign`):
+   modes, scales, each test's NRMSE per floor from ``rths evaluate``, every
+   step's command and status.  Its bundles ``r1.json`` and ``r2.json`` are
+   the ones steps 7 and 8 run; steps 2-6 and 9 still identify and design on
+   their own (the paper's figures, compared with the twin's truth).
+2. [1] BLWN on twin ``full``: H1/LPM FRFs from table acceleration to both
    floor accelerations, modes compared with the twin's eigen-analysis and the
    paper (1.32 Hz, 3.58 Hz), and the two-story shear-building model fitted
    with the top floor's mass known (paper Fig. 6.5), saved as
    ``building.json`` (:mod:`rths_design.workflows.identification`).
-2. [1] BLWN on twin ``top``: the top story alone (paper: 2.47 Hz).
-3. An earthquake on twin ``full``, scaled to fit the table: a real record
+3. [1] BLWN on twin ``top``: the top story alone (paper: 2.47 Hz).
+4. An earthquake on twin ``full``, scaled to fit the table: a real record
    when a folder of records is given, else a seeded Kanai-Tajimi motion
    (:mod:`rths_design.workflows.earthquake`).
-4. [2] Identification and compensation of the table (command -> position),
+5. [2] Identification and compensation of the table (command -> position),
    the floor accelerometers and cart 1 on the twin
    (:mod:`rths_design.workflows.compensation`): filter bundles under
    ``out/bundles/``, compensated against uncompensated FRFs.
-5. [3] Stability of both realizations from the identified building and the
-   step-4 fits and compensators: exact delay margins with and without
+6. [3] Stability of both realizations from the identified building and the
+   step-5 fits and compensators: exact delay margins with and without
    compensation, PSI, neutral status, the Realization 2 delay maps and the
    largest feasible scale of each earthquake (:mod:`rths_design.workflows.stability`).
-6. Realization 1 on twin ``top`` against the full test (:mod:`rths_design.workflows.realization1`).
-7. [5] Realization 2 on twin ``bottom`` against the full test
-   (:mod:`rths_design.workflows.realization2`): the standard path
-   (``mass=auto`` compensator, 0.2 Hz drift filter, 30 s start-up bias average),
+7. Realization 1 on twin ``top`` against the full test, with the campaign's ``r1.json``
+   (:mod:`rths_design.workflows.realization1`).
+8. [5] Realization 2 on twin ``bottom`` against the full test, with the
+   campaign's ``r2.json`` (:mod:`rths_design.workflows.realization2`): the standard path
+   (``mass=auto`` compensator, 0.2 Hz drift filter, 30 s start-up bias average, cart force loop),
    BLWN modes and peaks, the paper's earthquakes scaled by the pre-run
-   check, the drive model's delay margin checked on the twin at 0.9 and 1.1
+   check, the delay margin of that bundle's drive model (with the campaign's
+   identified building and cart drive) checked on the twin at 0.9 and 1.1
    times it, and the instability detector stopping a diverging test.
-8. A six-story numerical top in Realization 2 (:mod:`rths_design.workflows.highrise`).
+9. A six-story numerical top in Realization 2 (:mod:`rths_design.workflows.highrise`).
 
 Ground motions: the real records in ``motions_dir`` (never copied into the
 project); without it the stochastic model of
@@ -77,6 +87,7 @@ from typing import Callable
 
 from rths_design.workflows.common import FS, PAPER
 from rths_design.workflows.compensation import step_compensation
+from rths_design.workflows.demo_campaign import step_campaign
 from rths_design.workflows.earthquake import step_earthquake
 from rths_design.workflows.highrise import step_highrise
 from rths_design.workflows.identification import step_blwn_full, step_blwn_top
@@ -137,6 +148,7 @@ class Step:
 
 #: The demo's steps, run in order.
 STEPS = [
+    Step("campaign", "The guided campaign on the twin (rths campaign --rig twin)", step_campaign),
     Step("blwn_full", "Identification of the full two-story structure", step_blwn_full),
     Step("blwn_top", "Identification of the top story alone", step_blwn_top),
     Step("earthquake_full", "Earthquake on the full structure, scaled to fit the table", step_earthquake),

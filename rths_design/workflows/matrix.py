@@ -10,6 +10,10 @@ and Realization 2's bundle with the weighed plate and cart masses.  Nothing
 of the twin's truth reaches a bundle: the masses a lab weighs are read from
 the unit (:func:`weighed_masses`), as a lab reads a scale.
 
+:func:`blwn_modes` plays one BLWN on the unit's full structure and on each
+hybrid test and compares their identified modes (what a lab fits from the
+accelerometers and the table command).
+
 :func:`run_cell` plays a ground motion on the unit's full structure (the
 reference, the documented ``rths run --excitation``: no lead), on
 Realization 1 and on Realization 2, and
@@ -31,9 +35,9 @@ from pathlib import Path
 
 import numpy as np
 
-from rths_design.workflows.common import FS, floor_errors
+from rths_design.workflows.common import FS, MOTION_BAND, MOTION_PAD, floor_errors
 
-__all__ = ["VARIATION", "unit_spec", "weighed_masses", "identify_unit", "matrix_motion", "run_cell"]
+__all__ = ["VARIATION", "unit_spec", "weighed_masses", "identify_unit", "matrix_motion", "run_cell", "blwn_modes"]
 
 #: Unit-to-unit variation of the matrix's twin units (issue 12).
 VARIATION = 0.1
@@ -81,7 +85,8 @@ def weighed_masses(seed, variation):
     return dict(masses, m2=round(top["floor"] + top["cart"], 9))
 
 
-def identify_unit(seed, out, *, variation=VARIATION, full_s=600.0, calibrate=True, force_loop=True, log=print):
+def identify_unit(seed, out, *, variation=VARIATION, full_s=600.0, calibrate=True, force_loop=True, drive_error=None,
+                  log=print):
     """The identification part of the campaign on a unit: building, Realization 1 and 2 bundles.
 
     Parameters
@@ -101,6 +106,10 @@ def identify_unit(seed, out, *, variation=VARIATION, full_s=600.0, calibrate=Tru
     force_loop : bool
         Realization 2 with the cart force loop (``build_test_bundle(force_loop=True)``),
         its cart accelerometer's delay and sensitivity identified.
+    drive_error : (float, float), optional
+        A what-if: relative errors put on the identified drive model's force
+        per volt ``alpha`` and damping ``beta`` before Realization 2's bundle
+        is designed (the force loop's robustness to the drive model).
     log : callable
         One-line progress messages.
 
@@ -144,6 +153,12 @@ def identify_unit(seed, out, *, variation=VARIATION, full_s=600.0, calibrate=Tru
                                                bundle_options={"sensor_gain": gains["floor2_acc"]})
     log(f"unit {seed}: cart drive")
     drive, accelerometers = identify_cart(seed, variation, masses["cart"], gains["floor1_acc"], out)
+    if drive_error is not None:
+        d_alpha, d_beta = map(float, drive_error)
+        beta = (drive["back_emf"] + drive["viscous"]) * (1 + d_beta)
+        drive = dict(drive, force_per_volt=drive["force_per_volt"] * (1 + d_alpha), viscous=beta - drive["back_emf"],
+                     damping=beta, error={"alpha": d_alpha, "beta": d_beta})
+        log(f"unit {seed}: drive model off by alpha {100 * d_alpha:+g} %, beta {100 * d_beta:+g} % (what-if)")
     log(f"unit {seed}: cart accelerometer gain {accelerometers['gain']:.4f}, delay "
         f"{1e3 * accelerometers['delay']:.3f} ms; floor-1 accelerometer delay {1e3 * accelerometers['floor_delay']:.3f} ms")
     log(f"unit {seed}: Realization 2 bundle")
@@ -161,7 +176,7 @@ def identify_unit(seed, out, *, variation=VARIATION, full_s=600.0, calibrate=Tru
             "building_parameters": params, "delays": {k: float(v) for k, v in delays.items()},
             "r1_trim": float(residual), "r2_margin": float(margin.tau), "cart_drive": drive,
             "accelerometers": accelerometers, "gains": gains, "calibrated": bool(calibrate),
-            "force_loop": bool(force_loop)}
+            "force_loop": bool(force_loop), "drive_error": drive_error}
     info_path.write_text(json.dumps(info, indent=1, default=float))
     return dict(info, building=building, r1=r1, r2=design.bundle)
 
@@ -231,7 +246,7 @@ def _true_stories(seed, variation):
     return ShearBuilding((m1, m2), (p.k1, p.k2), (p.c1, p.c2))
 
 
-def matrix_motion(index, duration=30.0):
+def matrix_motion(index, duration=30.0, realization=1):
     """The matrix's ground motion ``index``: a seeded Kanai-Tajimi motion (always available).
 
     Parameters
@@ -240,6 +255,10 @@ def matrix_motion(index, duration=30.0):
         Motion number (its seed).
     duration : float
         Length, s.
+    realization : int
+        The test it is prepared for: filtered to its
+        :data:`~rths_design.workflows.common.MOTION_BAND` (what ``rths motion
+        --band`` does in the campaign).
 
     Returns
     -------
@@ -250,7 +269,22 @@ def matrix_motion(index, duration=30.0):
     from rths_design.io import kanai_tajimi, motion_to_table_command
 
     motion = kanai_tajimi(duration=duration, seed=int(index))
-    return f"Kanai-Tajimi seed {index}", motion_to_table_command(motion, fs=FS, band=(0.25, 20.0), pad=2.0).displacement
+    band = MOTION_BAND[realization]
+    return (f"Kanai-Tajimi seed {index}",
+            motion_to_table_command(motion, fs=FS, band=band, pad=MOTION_PAD).displacement)
+
+
+def _what_if_folder(seed, unit_folder, drive_error, **options):
+    """The folder of a what-if on unit ``seed``: beside its own, with its identification records (not rerun)."""
+    import shutil
+
+    identify_unit(seed, unit_folder, **options)
+    folder = unit_folder.with_name(f"{unit_folder.name}_alpha{drive_error[0]:+g}_beta{drive_error[1]:+g}")
+    folder.mkdir(parents=True, exist_ok=True)
+    for name in ("blwn_full.rec", "r1_delays.rec", "r1_trial.rec", "cart_drive.rec"):
+        if not (folder / name).exists():
+            shutil.copy(unit_folder / name, folder / name)
+    return folder
 
 
 def _true_errors(reference, record, bundle, lag):
@@ -272,12 +306,14 @@ def _largest_scale(bundle, xg):
 
 
 def run_cell(seed, motion, out, *, variation=VARIATION, full_s=600.0, calibrate=True, r2_scale=None,
-             force_loop=True, realizations=("r1", "r2"), log=print):
+             force_loop=True, drive_error=None, realizations=("r1", "r2"), log=print):
     """One cell: unit ``seed`` (identified once, cached), ground motion ``motion``, both realizations.
 
-    Each realization at its own scale, 98 % of the largest its pre-run check
-    accepts (Realization 2's cart stroke allows about a fifteenth of
-    Realization 1's), each against the unit's full test at that scale.
+    Each realization plays the motion filtered to its own band
+    (:data:`~rths_design.workflows.common.MOTION_BAND`: 0.5 Hz for the
+    cart) at its own scale, 98 % of the largest its pre-run check accepts
+    (Realization 2's cart stroke allows about a sixth of Realization 1's),
+    each against the unit's full test of that motion.
 
     Parameters
     ----------
@@ -297,6 +333,10 @@ def run_cell(seed, motion, out, *, variation=VARIATION, full_s=600.0, calibrate=
         Realization 2's scale of the motion (default: 98 % of the largest one its pre-run check accepts).
     force_loop : bool
         Realization 2 with the cart force loop (:func:`identify_unit`).
+    drive_error : (float, float), optional
+        Relative errors on the identified drive's ``alpha`` and ``beta``
+        (:func:`identify_unit`); the unit is then identified in
+        ``unit<seed>_alpha<A>_beta<B>/`` from the unit's own records.
     realizations : sequence of str
         Which to run: ``"r1"``, ``"r2"``.
     log : callable
@@ -316,13 +356,16 @@ def run_cell(seed, motion, out, *, variation=VARIATION, full_s=600.0, calibrate=
     from rths_design.workflows.common import run_rths
 
     out = Path(out) / f"unit{seed}"
+    if drive_error is not None:
+        out = _what_if_folder(seed, out, drive_error, variation=variation, full_s=full_s, log=log)
     unit = identify_unit(seed, out, variation=variation, full_s=full_s, calibrate=calibrate, force_loop=force_loop,
-                         log=log)
+                         drive_error=drive_error, log=log)
     label, xg = matrix_motion(motion)
+    xgs = {"r1": xg, "r2": matrix_motion(motion, realization=2)[1]}
     scale = _largest_scale(unit["r1"], xg)
     scales = {"r1": scale}
     if "r2" in realizations:
-        scales["r2"] = _largest_scale(unit["r2"], xg) if r2_scale is None else float(r2_scale)
+        scales["r2"] = _largest_scale(unit["r2"], xgs["r2"]) if r2_scale is None else float(r2_scale)
     name = f"quake{motion}"
     cell = {"unit": seed, "motion": label, "scale": float(scale),
             "unit_info": {k: unit.get(k) for k in ("masses", "modes", "delays", "r1_trim", "r2_margin", "gains",
@@ -331,8 +374,9 @@ def run_cell(seed, motion, out, *, variation=VARIATION, full_s=600.0, calibrate=
         if key not in realizations:
             continue
         bundle = unit[key]
-        xs = xg * scales[key]
-        full_name = f"{name}_full.rec" if key == "r1" else f"{name}_full_r2_{scales[key]:.6g}.rec"
+        xs = xgs[key] * scales[key]
+        band = MOTION_BAND[int(key[1])]
+        full_name = f"{name}_full.rec" if key == "r1" else f"{name}_full_r2_{band[0]:g}Hz_{scales[key]:.6g}.rec"
         ref, _ = play(unit_spec("full", variation), xs, FS, out / full_name, seed=seed, truth=True)
         try:
             rec, summary = run_rths(unit_spec(config, variation), bundle, xs, out / f"{name}_{key}.rec", seed=seed)
@@ -353,3 +397,64 @@ def run_cell(seed, motion, out, *, variation=VARIATION, full_s=600.0, calibrate=
             + ", ".join(f"{100 * r['nrmse']:.2f} %" for r in raw.values()) + "; true "
             + ", ".join(f"{100 * r['nrmse']:.2f} %" for r in cell[key]["true"].values()) + ")")
     return cell
+
+
+#: BLWN of :func:`blwn_modes`: length (s) and RMS ground acceleration at scale 1 (m/s^2) per realization (each
+#: then scaled to 98 % of what its pre-run check accepts).
+MODES_BLWN = {"duration": 240.0, "rms_acc": {"r1": 0.2, "r2": 0.05}}
+
+
+def blwn_modes(seed, out, *, variation=VARIATION, full_s=600.0, log=print):
+    """The hybrid tests' modes against the unit's full test, from one BLWN each (a lab's FRF check).
+
+    The same table command (:func:`rths_design.sysid.excitation.blwn`,
+    :data:`MODES_BLWN`, at 98 % of the largest scale the test's pre-run check
+    accepts) is played on the unit's full structure and as the hybrid test;
+    both are identified from the command's ground acceleration to the floors
+    (:func:`rths_design.workflows.common.compare_modes`: the physical floor's
+    accelerometer, the numerical floor moved to the accelerometers' lag).
+
+    Parameters
+    ----------
+    seed : int
+        The unit's seed.
+    out : Path
+        The matrix folder (``unit<seed>/`` under it).
+    variation : float
+        Unit-to-unit variation.
+    full_s : float
+        BLWN length of the identification on ``full`` (:func:`identify_unit`), s.
+    log : callable
+        One-line progress messages.
+
+    Returns
+    -------
+    dict
+        Per realization ``r1``/``r2``: ``scale`` and ``modes`` (per mode the
+        hybrid's and the full test's frequency, Hz, ``freq_error`` relative,
+        and damping ratios).
+    """
+    from rths_design.lab import play
+    from rths_design.sysid.excitation import blwn
+    from rths_design.workflows.common import aligned_numerical, compare_modes, ground_acceleration, run_rths
+
+    folder = Path(out) / f"unit{seed}"
+    unit = identify_unit(seed, folder, variation=variation, full_s=full_s, log=log)
+    result = {}
+    for key, config, numerical, physical in (("r1", "top", "floor1", "floor2"), ("r2", "bottom", "floor2", "floor1")):
+        bundle = unit[key]
+        xg = blwn(MODES_BLWN["duration"], fs=FS, seed=seed + 3, rms_acc=MODES_BLWN["rms_acc"][key])
+        scale = _largest_scale(bundle, xg)
+        xs = xg * scale
+        full, _ = play(unit_spec("full", variation), xs, FS, folder / f"blwn_{key}_full_{scale:.6g}.rec", seed=seed)
+        hyb, _ = run_rths(unit_spec(config, variation), bundle, xs, folder / f"blwn_{key}.rec", seed=seed)
+        floors = {physical: hyb[f"{physical}_acc"], numerical: aligned_numerical(hyb, bundle, f"num_a{numerical[-1]}")}
+        _, _, modes = compare_modes(ground_acceleration(xs),
+                                    {"floor1": full["floor1_acc"], "floor2": full["floor2_acc"]},
+                                    {"floor1": floors["floor1"], "floor2": floors["floor2"]})
+        result[key] = {"scale": float(scale), "modes": [{k: float(m[k]) for k in ("freq_hz", "full_freq_hz", "freq_error",
+                                                                                   "damping", "full_damping")}
+                                                        for m in modes]}
+        log(f"unit {seed} BLWN {key} (scale {scale:.3g}): modes " + ", ".join(
+            f"{m['freq_hz']:.4f} Hz ({100 * m['freq_error']:+.3f} %)" for m in modes))
+    return result

@@ -1,11 +1,12 @@
 """Realization 1 on twin ``top`` (the paper's test) against the full test.
 
-Step 6 of the demo.  The numerical bottom story drives the table; the
-physical top story is the twin's ``top`` unit.  The bundle
-(:func:`realization1_bundle`) takes its delays from a short open-loop
-playback (:func:`rths_design.sysid.delays.delays_from_record`) and the
-residual loop delay of a trial run, trimmed against the building's loop
-model (:func:`rths_design.sysid.delays.trim_loop_delay`).  The test is then
+Step 7 of the demo.  The numerical bottom story drives the table; the
+physical top story is the twin's ``top`` unit.  :func:`realization1_bundle`
+(the test matrix's; the demo runs the campaign's ``r1.json``, made the same
+way by ``rths bundle``) takes its delays from a short open-loop playback
+(:func:`rths_design.sysid.delays.delays_from_record`) and the residual loop
+delay of a trial run, trimmed against the building's loop model
+(:func:`rths_design.sysid.delays.trim_loop_delay`).  The test is then
 compared with the full twin under the same motion: BLWN modes and peaks
 (paper Fig. 6.6) and the paper's earthquakes (Figs. 6.7-6.9), NRMSE per
 floor on the true and on the measured accelerations.
@@ -17,9 +18,9 @@ import json
 
 import numpy as np
 
-from rths_design.workflows.common import (FS, PAPER, aligned_numerical, compare_modes, fit_rths_scale, floor_errors,
-                                          ground_acceleration, paper_earthquakes, plot_frfs, plot_pair, run_entry,
-                                          run_rths)
+from rths_design.workflows.common import (FS, MOTION_BAND, MOTION_PAD, PAPER, aligned_numerical, compare_modes,
+                                          fit_rths_scale, floor_errors, ground_acceleration, paper_earthquakes,
+                                          plot_frfs, plot_pair, run_entry, run_rths)
 
 __all__ = ["realization1_bundle", "step_realization1"]
 
@@ -73,18 +74,24 @@ def realization1_bundle(building, out, *, seed=0, variation=0.0, bundle_options=
 
 
 def step_realization1(ctx):
-    """Step 6: Realization 1 on twin ``top`` (the paper's test): BLWN FRF and earthquakes against the full test.
+    """Step 7: Realization 1 on twin ``top`` (the paper's test): BLWN FRF and earthquakes against the full test.
+
+    The bundle is the campaign step's ``r1.json`` (delays from the top
+    story's BLWN record, trimmed on a trial run: ``rths bundle --trim-from``),
+    so the demo's hybrid tests run what the documented workflow made; the
+    trim is its sensor delay less the trial bundle's (s).
 
     Parameters
     ----------
     ctx : DemoContext
-        Output folder, options and the objects of earlier steps (the identified building).
+        Output folder and options; the campaign's bundles are under ``ctx.out / "campaign"``.
 
     Returns
     -------
     section : dict
         Its summary section: delays, modes and peaks against the full test,
-        NRMSE and peak errors per floor for each earthquake.
+        NRMSE and peak errors per floor for each earthquake; only ``skipped``
+        (the reason) when the campaign made no ``r1.json``.
     figures : dict
         Figure name -> file name under ``ctx.out``.
     """
@@ -93,9 +100,19 @@ def step_realization1(ctx):
     from rths_design.sysid.excitation import blwn
     from rths_runtime.loops.preflight import playback_command
 
+    from rths_design.workflows.demo_campaign import campaign_bundle, campaign_missing
+
     out, seed = ctx.out, ctx.seed
-    bundle, delays, residual = realization1_bundle(ctx.results["building"], out, seed=seed)
-    ctx.log(f"  delays: table {1e3 * delays['table']:.2f} ms, sensor {1e3 * delays['sensor']:.2f} ms, "
+    skipped = campaign_missing(ctx, "r1.json", "r1_trial.json")
+    if skipped:  # the campaign stopped before it: its own section says why
+        ctx.log(f"  {skipped}")
+        return {"skipped": skipped}, {}
+    # the bundle the documented workflow made (the campaign step's `rths bundle --trim-from`), not one of its own
+    bundle, path = campaign_bundle(ctx, "r1.json")
+    trial, _ = campaign_bundle(ctx, "r1_trial.json")
+    delays = {k: float(v) for k, v in bundle.delays.items()}
+    residual = delays["sensor"] - float(trial.delays["sensor"])
+    ctx.log(f"  {path}: delays table {1e3 * delays['actuator']:.2f} ms, sensor {1e3 * delays['sensor']:.2f} ms, "
             f"trim {1e3 * residual:+.2f} ms")
     # BLWN: the same ground motion on the full structure and on the hybrid one (paper Fig. 6.6)
     xg = blwn(60.0 if ctx.quick else 240.0, fs=FS, seed=seed + 3, rms_acc=0.2)
@@ -111,7 +128,7 @@ def step_realization1(ctx):
     # earthquakes (paper Figs. 6.7-6.9)
     quakes, figures = [], {"r1_frf": "r1_frf.png"}
     for k, (label, motion, source) in enumerate(paper_earthquakes(ctx.motions_dir)):
-        xg = motion_to_table_command(motion, fs=FS, band=(0.25, 20.0), pad=2.0).displacement
+        xg = motion_to_table_command(motion, fs=FS, band=MOTION_BAND[1], pad=MOTION_PAD).displacement
         scale = fit_rths_scale(bundle, xg)
         xs = xg * scale
         name = f"r1_quake{k + 1}"
@@ -138,7 +155,7 @@ def step_realization1(ctx):
                 f"{100 * measured['floor1_acc']['nrmse']:.2f} %, {100 * measured['floor2_acc']['nrmse']:.2f} %")
     section = {
         "delays_ms": {k: 1e3 * v for k, v in delays.items()}, "trim_ms": 1e3 * residual,
-        "bundle": str(out / "bundles" / "r1_test.json"), "modes": modes, "earthquakes": quakes,
+        "bundle": str(path), "modes": modes, "earthquakes": quakes,
         "nrmse_definition": "rms(error)/rms(reference) of absolute floor accelerations, both zero-phase "
                             "low-passed at 20 Hz; floor 1 is the numerical story, floor 2 the physical one; "
                             "'floors' on the twin's true accelerations, 'floors_measured' on the "

@@ -1,10 +1,12 @@
 """Realization 2 on twin ``bottom`` (proposed by the paper) against the full test, and its delay margin on the twin.
 
-Step 7 of the demo.  The physical bottom story stands on the table, the
+Step 8 of the demo.  The physical bottom story stands on the table, the
 identified top story is numerical, its shear applied by cart 1 (the standard
 path: ``mass=auto`` convex mass-path compensator, 0.2 Hz drift filter, 30 s
-start-up bias average).  :func:`realization2_design` builds the bundle and
-the loop model of the same identified parts; the test is compared with the
+start-up bias average, the cart force loop).  :func:`realization2_design`
+builds the bundle and the loop model of the same identified parts (the test
+matrix's; the demo runs the campaign's ``r2.json`` and :func:`drive_loop`
+models it); the test is compared with the
 full twin played with the same table command (BLWN modes and peaks, the
 paper's earthquakes scaled by the pre-run check), and the drive model's
 predicted delay margin is checked on the twin (:func:`onset_check`): the
@@ -20,11 +22,11 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from rths_design.workflows.common import (FS, PAPER, aligned_numerical, fit_rths_scale, floor_errors,
-                                          ground_acceleration, compare_modes, paper_earthquakes, plot_frfs,
+from rths_design.workflows.common import (FS, MOTION_BAND, MOTION_PAD, PAPER, aligned_numerical, fit_rths_scale,
+                                          floor_errors, ground_acceleration, compare_modes, paper_earthquakes, plot_frfs,
                                           plot_pair, run_entry, run_rths)
 
-__all__ = ["ONSET_FACTORS", "DETECTOR_DELAY", "GROWTH_THRESHOLD", "Realization2Design", "realization2_design",
+__all__ = ["ONSET_FACTORS", "DETECTOR_DELAY", "GROWTH_THRESHOLD", "Realization2Design", "realization2_design", "drive_loop",
            "energy_growth", "run_delayed", "onset_check", "realization2_floors", "step_realization2"]
 
 #: Extra floor-1 accelerometer delays of the onset check, as fractions of the predicted margin.
@@ -103,14 +105,12 @@ def realization2_design(building, out, *, seed=0, cart_drive=None, accelerometer
     -------
     Realization2Design
     """
-    from rths_design.bundles import UNIT_SOS, build_test_bundle, filter_entry
+    from rths_design.bundles import build_test_bundle
     from rths_design.io import load_record
     from rths_design.lab import play
-    from rths_design.stability import CartPlant, realization2
     from rths_design.sysid.cart import CartDriveModel
     from rths_design.sysid.delays import delays_from_record
     from rths_design.sysid.excitation import blwn
-    from rths_runtime import rig as R
     from rths_runtime.bundle import load_test_bundle, write_test_bundle
 
     path = out / "r1_delays.rec"
@@ -147,23 +147,70 @@ def realization2_design(building, out, *, seed=0, cart_drive=None, accelerometer
     doc = build_test_bundle(2, building, 1, FS, delays={"sensor": sensor}, compensators=comps, cart=cart, **options)
     (out / "bundles").mkdir(exist_ok=True)
     path = write_test_bundle(out / "bundles" / "r2_test.json", doc)
-    par = doc["parameters"]
+    loop, others = drive_loop(doc, building)
+    return Realization2Design(load_test_bundle(path, fs=FS), doc, loop, source, others)
+
+
+def drive_loop(document, building, cart=None):
+    """The drive model of a Realization 2 bundle's loop, with the rig's parts as identified.
+
+    The controller is the bundle's (compensators, numerical top story, drift
+    filter, gains, force loop); the plant (:class:`~rths_design.stability.CartPlant`)
+    is the rig as identified: the weighed plate and cart masses the bundle
+    states (kg), the bottom story's stiffness (N/m) and dashpot (N s/m) of the
+    identified building, the drive's force per volt (N/V) and velocity damping
+    (N s/m) of the cart-drive fit, and the accelerometers' low-passes from
+    their identified delays and sensitivities.  Its margin is the tolerable
+    extra delay on the floor-1 accelerometer (s).
+
+    Parameters
+    ----------
+    document : dict
+        The Realization 2 test bundle's document (``TestBundle.document``).
+    building : ShearBuilding
+        The identified building (the campaign's ``building.json``).
+    cart : CartDriveModel, optional
+        The identified cart drive (the campaign's ``cart.json``); default the
+        bundle's own (``cart.force_per_volt``, ``cart.damping``: the drive it was
+        designed with).
+
+    Returns
+    -------
+    loop : DriveLoop
+        :func:`rths_design.stability.realization2` with ``cart_mode="drive"``.
+    alternatives : dict
+        Label -> :class:`~rths_design.stability.DelayMargin` of the same loop with the mass path
+        uncompensated (``K_m = 1``) and with the first-order lead (``mass=lead``).
+    """
+    import inspect
+
+    from rths_design.bundles import UNIT_SOS, build_test_bundle, filter_entry
+    from rths_design.compensation.mass_path import mass_path_lead
+    from rths_design.stability import CartPlant, realization2
+    from rths_runtime import rig as R
+
+    par = document["parameters"]
+    alpha, beta = ((float(document["cart"]["force_per_volt"]), float(document["cart"]["damping"])) if cart is None
+                   else (float(cart.force_per_volt), float(cart.damping)))
+    sensor = float(document["delays"]["sensor"])
     zeta = 0.7  # the accelerometer model of build_test_bundle (sensor_model)
     plant = CartPlant(floor_mass=float(par["p"]), cart_mass=float(par["m_amd"]), k1=float(building.stiffness[0]),
-                      c1=float(building.damping[0]), force_per_volt=float(doc["cart"]["force_per_volt"]),
-                      damping=float(doc["cart"]["damping"]),
-                      sensor_hz=2 * zeta / sensor / (2 * np.pi), sensor_zeta=zeta,
+                      c1=float(building.damping[0]), force_per_volt=alpha,
+                      damping=beta, sensor_hz=2 * zeta / sensor / (2 * np.pi), sensor_zeta=zeta,
                       velocity_filter_hz=R.VELOCITY_FILTER_HZ, sensor_gain=float(par.get("sensor_gain", 1.0)),
-                      **_cart_sensor(doc["cart"].get("force_loop"), zeta))
-    loop = realization2(cart_mode="drive", bundle=doc, plant=plant)
-    # the same loop with the mass path uncompensated (K_m = 1) and with the first-order lead, for comparison
-    others = {}
-    for label, comp in (("uncompensated (K_m = 1)", filter_entry(UNIT_SOS, "floor1_acc", "m/s^2")),
-                        ("first-order lead (mass=lead)", "lead")):
-        alt = build_test_bundle(2, building, 1, FS, delays={"sensor": sensor}, compensators=dict(comps, mass=comp),
-                                cart=cart, **options)
-        others[label] = realization2(cart_mode="drive", bundle=alt, plant=plant).margin()
-    return Realization2Design(load_test_bundle(path, fs=FS), doc, loop, source, others)
+                      **_cart_sensor(document["cart"].get("force_loop"), zeta))
+    loop = realization2(cart_mode="drive", bundle=document, plant=plant)
+    # the same bundle with another mass path only (what realization2_design compares): the cost of compensation
+    fs = float(document["fs"])
+    # the lead `rths bundle --compensator mass=lead` would design (its default high-frequency gain)
+    gain = inspect.signature(build_test_bundle).parameters["mass_lead_gain"].default
+    lead = mass_path_lead(sensor + float(document["delays"].get("actuator", 0.0)), fs, gain)
+    alternatives = {}
+    for label, sos in (("uncompensated (K_m = 1)", UNIT_SOS), ("first-order lead (mass=lead)", lead)):
+        alt = dict(document, compensators=dict(document["compensators"],
+                                               mass=filter_entry(sos, "floor1_acc", "m/s^2")))
+        alternatives[label] = realization2(cart_mode="drive", bundle=alt, plant=plant).margin()
+    return loop, alternatives
 
 
 def _cart_sensor(loop, zeta):
@@ -319,48 +366,59 @@ def realization2_floors(rec, bundle):
 
 
 def step_realization2(ctx):
-    """Step 7: Realization 2 on twin ``bottom`` (proposed by the paper): BLWN, earthquakes, margin and onset.
+    """Step 8: Realization 2 on twin ``bottom`` (proposed by the paper): BLWN, earthquakes, margin and onset.
 
     The physical bottom story on the table, the identified top story numerical,
-    its shear applied by cart 1 (the standard path: ``mass=auto`` compensator, 0.2 Hz
-    drift filter, 30 s start-up bias average), against the full twin played with the
-    same table command.  The drive model's predicted delay margin (extra delay
-    on the floor-1 accelerometer) is checked on the twin at
-    :data:`ONSET_FACTORS` of it, and a run with :data:`DETECTOR_DELAY` shows the
-    instability detector stopping a diverging test.
+    its shear applied by cart 1, with the campaign step's bundle ``r2.json``
+    (the standard path: ``mass=auto`` compensator, 0.2 Hz drift filter, 30 s
+    start-up bias average, the cart force loop with the fitted accelerometers),
+    against the full twin played with the same table command.  The predicted
+    delay margin (extra delay on the floor-1 accelerometer, s) is that of the
+    bundle's drive model with the campaign's identified building and cart drive
+    (:func:`drive_loop`); it is
+    checked on the twin at :data:`ONSET_FACTORS` of it, and a run with
+    :data:`DETECTOR_DELAY` shows the instability detector stopping a diverging test.
 
     Parameters
     ----------
     ctx : DemoContext
-        Output folder, options and the objects of earlier steps (the identified building).
+        Output folder and options; the campaign's bundle, building and cart drive are under
+        ``ctx.out / "campaign"``.
 
     Returns
     -------
     section : dict
         Its summary section: modes and peaks against the full test, NRMSE and
         peak errors per floor for each earthquake, the predicted margin and
-        the onset and detector checks.
+        the onset and detector checks; only ``skipped`` (the reason) when the
+        campaign made no ``r2.json``.
     figures : dict
         Figure name -> file name under ``ctx.out``.
     """
     from rths_design.io import motion_to_table_command
     from rths_design.lab import play
+    from rths_design.sysid.building import ShearBuilding
+    from rths_design.sysid.cart import CartDriveModel
     from rths_design.sysid.excitation import blwn
+    from rths_design.workflows.demo_campaign import CAMPAIGN_DIR, campaign_bundle, campaign_missing
     from rths_runtime.loops import R2_SETTLE
 
-    from rths_design.workflows.twin_truth import weigh
+    skipped = campaign_missing(ctx, "r2.json", "building.json", "cart.json")
+    if skipped:  # the campaign stopped before it: its own section says why
+        ctx.log(f"  {skipped}")
+        return {"skipped": skipped}, {}
 
-    # the masses as a lab takes them: the floor plate weighed (the demo states the value: the twin's, as a
-    # scale reads it), the cart's the mass its drive fit was given (weighed too without a fit)
-    drive = ctx.results.get("cart_drive")
-    weighed = weigh()
-    masses = {"rig_floor_mass": weighed["floor"]} if drive else {"rig_floor_mass": weighed["floor"],
-                                                                 "cart_mass": weighed["cart"]}
-    ctx.log(f"  weighed: floor 1 plate {weighed['floor']:.3f} kg; cart "
-            + (f"{float(drive['mass']):.3f} kg (its drive fit's)" if drive else f"{weighed['cart']:.3f} kg"))
-    design = realization2_design(ctx.results["building"], ctx.out, seed=ctx.seed, cart_drive=drive,
-                                 bundle_options=masses)
-    bundle, loop, drive_source, other_margins = design.bundle, design.loop, design.cart_source, design.alternatives
+    # the bundle the documented workflow made (the campaign step's `rths bundle --realization 2 --force-loop`:
+    # weighed masses, identified drive and accelerometers), and its drive model from the campaign's identified
+    # building and cart drive: the margin the onset check tests is that bundle's
+    bundle, bundle_path = campaign_bundle(ctx, "r2.json")
+    folder = ctx.out / CAMPAIGN_DIR
+    cart_path = folder / "cart.json"
+    loop, other_margins = drive_loop(bundle.document, ShearBuilding.from_json(folder / "building.json"),
+                                              CartDriveModel.from_json(cart_path))
+    drive_source = f"identified ({cart_path}, rths cart)"
+    ctx.log(f"  {bundle_path}: weighed floor 1 plate {float(bundle.parameters['p']):.3f} kg, cart "
+            f"{float(bundle.parameters['m_amd']):.3f} kg")
     margin = loop.margin()
     for label, m in other_margins.items():
         ctx.log(f"  predicted margin with the mass path {label}: {1e3 * m.tau:.2f} ms")
@@ -386,7 +444,7 @@ def step_realization2(ctx):
     runs = [run_entry("Realization 2 BLWN on twin:bottom", run)]
     quakes = []
     for k, (label, motion, source) in enumerate(paper_earthquakes(ctx.motions_dir)):
-        xq = motion_to_table_command(motion, fs=FS, band=(0.25, 20.0), pad=2.0).displacement
+        xq = motion_to_table_command(motion, fs=FS, band=MOTION_BAND[2], pad=MOTION_PAD).displacement
         if ctx.quick:
             xq = xq[:int(20.0 * FS)] * np.minimum(1.0, np.linspace(20.0, 0.0, min(xq.size, int(20.0 * FS))))
         scale = fit_rths_scale(bundle, xq)
@@ -409,7 +467,7 @@ def step_realization2(ctx):
     onset, detector, onset_runs = onset_check(bundle, margin.tau, ctx.out, seed=ctx.seed, log=ctx.log)
     runs += onset_runs
     section = {
-        "bundle": str(ctx.out / "bundles" / "r2_test.json"), "sensor_delay_ms": 1e3 * bundle.delays["sensor"],
+        "bundle": str(bundle_path), "sensor_delay_ms": 1e3 * bundle.delays["sensor"],
         "washout_hz": bundle.cart["washout_hz"], "settle_s": R2_SETTLE,
         "weighed_kg": {"floor_plate": float(bundle.parameters["p"]), "cart": float(bundle.parameters["m_amd"])},
         "modes": modes, "blwn_floors": blwn_err, "earthquakes": quakes,
@@ -417,7 +475,8 @@ def step_realization2(ctx):
                    "neutral": bool(margin.neutral), "cart_drive": drive_source,
                    "compensator": "mass=auto (mass_path_compensator)",
                    "alternatives_ms": {k: 1e3 * m.tau for k, m in other_margins.items()},
-                   "model": "realization2(cart_mode='drive', bundle=..., plant=identified CartPlant)"},
+                   "model": "realization2(cart_mode='drive', bundle=r2.json, plant=CartPlant of the campaign's "
+                            "building.json and cart.json) (realization2.drive_loop)"},
         "onset": onset, "detector": detector,
         "nrmse_definition": "rms(error)/rms(reference) of absolute floor accelerations, both zero-phase "
                             "low-passed at 20 Hz; floor 1 is the physical story, floor 2 the numerical one; "
