@@ -288,3 +288,21 @@ def test_highrise_top_has_more_modes_and_a_stroke_check(demo):
     two, tall = rows
     assert tall["stories"] == 6 and tall["modes_hz"][0] < two["modes_hz"][0]  # taller: softer first mode
     assert all(0 < f["max_scale"] for r in rows for f in r["feasibility"])
+
+
+def test_a_campaign_of_other_settings_in_the_demo_folder_is_started_afresh(tmp_path):
+    """The demo resumes its own campaign and removes one the campaign's resume check would refuse."""
+    from types import SimpleNamespace
+
+    from rths_design.workflows import demo_campaign as dc
+    from rths_design.workflows.campaign import STATE_FILE, Campaign
+
+    folder = tmp_path / dc.CAMPAIGN_DIR
+    logged = []
+    ctx = SimpleNamespace(out=tmp_path, seed=0, quick=True, motions_dir=None, log=logged.append)
+    Campaign.open(folder, "twin", seed=0, quick=True, log=lambda s: None).save()
+    dc._fresh_folder(folder, ctx)
+    assert (folder / STATE_FILE).is_file() and not logged
+    Campaign.open(folder, "twin", seed=0, quick=True, log=lambda s: None).save()
+    dc._fresh_folder(folder, SimpleNamespace(**dict(vars(ctx), seed=4)))
+    assert not folder.exists() and "conflicts" in logged[0]

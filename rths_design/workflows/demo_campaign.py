@@ -54,14 +54,17 @@ def campaign_argv(ctx):
     -------
     list of str
     """
-    motions = []
-    if ctx.motions_dir is not None:
-        for _, name in PAPER_EARTHQUAKES:
-            path = Path(ctx.motions_dir) / name
-            if path.is_file():
-                motions += ["--motion", str(path)]
+    motions = [a for path in _motions(ctx) for a in ("--motion", path)]
     return ["campaign", "--rig", "twin", "--seed", str(ctx.seed), "-o", str(ctx.out / CAMPAIGN_DIR), *motions,
             *(["--quick"] if ctx.quick else [])]
+
+
+def _motions(ctx):
+    """The paper's earthquakes found in the demo's folder of records (none: the campaign's default motion)."""
+    if ctx.motions_dir is None:
+        return []
+    paths = (Path(ctx.motions_dir) / name for _, name in PAPER_EARTHQUAKES)
+    return [str(path) for path in paths if path.is_file()]
 
 
 class _Lines(io.TextIOBase):
@@ -91,23 +94,22 @@ class _Lines(io.TextIOBase):
             self._log("  | " + line)
 
 
-def _fresh_folder(folder, argv, log):
-    """Remove a campaign of other settings left in the demo's own folder (a resume would refuse it)."""
-    state = folder / "campaign.json"
-    if not state.is_file():
+def _fresh_folder(folder, ctx):
+    """Remove a campaign of other settings left in the demo's own folder (a resume would refuse it).
+
+    The campaign's own resume check (:meth:`~rths_design.workflows.campaign.Campaign.open`) judges it, with
+    every setting the demo's command implies given explicitly.
+    """
+    from rths_design.errors import InputError
+    from rths_design.workflows.campaign import DEFAULTS, QUICK, STATE_FILE, Campaign
+
+    if not (folder / STATE_FILE).is_file():
         return
     try:
-        recorded = json.loads(state.read_text()).get("settings", {})
-    except ValueError:
-        recorded = {}
-    wanted = {"rig": "twin", "variation": 0.0, "seed": int(argv[argv.index("--seed") + 1]),
-              "quick": "--quick" in argv, "motions": [argv[i + 1] for i, a in enumerate(argv) if a == "--motion"]}
-    if not wanted["motions"]:
-        from rths_design.workflows.campaign_steps import DEFAULTS, QUICK
-
-        wanted["motions"] = list((QUICK if wanted["quick"] else DEFAULTS)["motions"])
-    if {k: recorded.get(k) for k in wanted} != wanted:
-        log(f"  {folder}: a campaign of other settings ({recorded}); started afresh")
+        Campaign.open(folder, "twin", variation=0.0, seed=ctx.seed, quick=bool(ctx.quick),
+                      motions=_motions(ctx) or (QUICK if ctx.quick else DEFAULTS)["motions"], log=lambda s: None)
+    except InputError as exc:
+        ctx.log(f"  {folder}: {exc}; started afresh")
         shutil.rmtree(folder)
 
 
@@ -158,7 +160,7 @@ def step_campaign(ctx):
 
     argv = campaign_argv(ctx)
     folder = ctx.out / CAMPAIGN_DIR
-    _fresh_folder(folder, argv, ctx.log)
+    _fresh_folder(folder, ctx)
     command = "rths " + " ".join(argv)
     ctx.log(f"  {command}")
     # the campaign prints its progress and one-line errors: into the demo's log (stdout stays the demo's own, so
