@@ -225,25 +225,32 @@ def campaign_steps(settings):
     ]
     quakes = [f"quake{k}" for k in range(len(settings.motions))]
 
+    def tagged(r, q):
+        # Realization 1's files keep the plain names; Realization 2's motion and reference carry its tag
+        return q if r == 1 else f"r2_{q}"
+
     def motion_steps(r):
         out, bundle = [], f"r{r}.json"
         for q, motion in zip(quakes, settings.motions):
             source, extra = _motion_source(motion)
             duration = ["--duration", f"{n['motion_s']:g}"] if source == "kanai-tajimi" else []
-            name = f"{q}.npz" if r == 1 else f"r2_{q}.npz"
-            out.append(Step(f"motion_{q}" if r == 1 else f"motion_r2_{q}",
+            name = f"{tagged(r, q)}.npz"
+            out.append(Step(f"motion_{tagged(r, q)}",
                             lambda c, s=source, e=extra + duration, name=name:
                             ["motion", s, *e, *motion_conversion(r, c.path(bundle)), "-o", c.path(name)],
                             (bundle,) + (() if source == "kanai-tajimi" else (str(Path(source).resolve()),)),
                             (name,)))
         return out
 
-    steps += motion_steps(1)
-    for q in quakes:
-        steps.append(Step(f"run_r1_{q}", lambda c, q=q: ["run", "--rig", settings.spec("top"), "--seed", seed,
-                                                         "--bundle", c.path("r1.json"), "--motion",
-                                                         c.path(f"{q}.npz"), "-o", c.path(f"r1_{q}.rec")],
-                          ("r1.json", f"{q}.npz"), (f"r1_{q}.rec",), config="top", kind="test"))
+    def run_steps(r, config):
+        bundle = f"r{r}.json"
+        return [Step(f"run_r{r}_{q}", lambda c, q=q: ["run", "--rig", settings.spec(config), "--seed", seed,
+                                                      "--bundle", c.path(bundle), "--motion",
+                                                      c.path(f"{tagged(r, q)}.npz"), "-o", c.path(f"r{r}_{q}.rec")],
+                     (bundle, f"{tagged(r, q)}.npz"), (f"r{r}_{q}.rec",), config=config, kind="test")
+                for q in quakes]
+
+    steps += motion_steps(1) + run_steps(1, "top")
     steps += [
         Step("weigh_bottom", None, weigh=("floor", "cart"), kind="weigh"),
         Step("excite_drive", lambda c: ["excite", "cart-drive", "--duration", f"{n['drive_s']:g}", "--seed", seed,
@@ -262,26 +269,18 @@ def campaign_steps(settings):
                                      c.path("drive.rec"), "-o", c.path("r2.json")],
              ("building.json", "blwn_top.rec", "cart.json", "drive.rec"), ("r2.json",)),
     ]
-    steps += motion_steps(2)
-    for q in quakes:
-        steps.append(Step(f"run_r2_{q}", lambda c, q=q: ["run", "--rig", settings.spec("bottom"), "--seed", seed,
-                                                         "--bundle", c.path("r2.json"), "--motion",
-                                                         c.path(f"r2_{q}.npz"), "-o", c.path(f"r2_{q}.rec")],
-                          ("r2.json", f"r2_{q}.npz"), (f"r2_{q}.rec",), config="bottom", kind="test"))
+    steps += motion_steps(2) + run_steps(2, "bottom")
     # the reference of each test: the full structure playing the same table command
-    references = {"r1": lambda q: (f"{q}.npz", f"reference_{q}.rec"),
-                  "r2": lambda q: (f"r2_{q}.npz", f"reference_r2_{q}.rec")}
-    for r, files in references.items():
+    for r in (1, 2):
         for q in quakes:
-            motion, ref = files(q)
-            steps.append(Step(ref.removesuffix(".rec"), lambda c, motion=motion, ref=ref:
+            motion, ref = f"{tagged(r, q)}.npz", f"reference_{tagged(r, q)}.rec"
+            steps.append(Step(f"reference_{tagged(r, q)}", lambda c, motion=motion, ref=ref:
                               ["run", "--rig", settings.spec("full"), "--seed", seed, "--excitation",
                                c.path(motion), "-o", c.path(ref)], (motion,), (ref,), config="full"))
     for q in quakes:
-        for r in ("r1", "r2"):
-            ref = references[r](q)[1]
-            steps.append(Step(f"evaluate_{r}_{q}", lambda c, q=q, r=r, ref=ref: ["evaluate", c.path(f"{r}_{q}.rec"),
-                                                                                 "--reference", c.path(ref),
-                                                                                 "--gains", c.path("building.json")],
-                              (f"{r}_{q}.rec", ref, "building.json")))
+        for r in (1, 2):
+            rec, ref = f"r{r}_{q}.rec", f"reference_{tagged(r, q)}.rec"
+            steps.append(Step(f"evaluate_r{r}_{q}", lambda c, rec=rec, ref=ref:
+                              ["evaluate", c.path(rec), "--reference", c.path(ref), "--gains", c.path("building.json")],
+                              (rec, ref, "building.json")))
     return steps
